@@ -30,6 +30,7 @@ class ConfigError(HilError, ValueError):
     """
 
     def __init__(self, message: str, *, source: str | None = None, field: str | None = None):
+        self.message = message
         self.source = source
         self.field = field
         where = ": ".join(p for p in (source, field) if p)

@@ -1,0 +1,1 @@
+"""The load cell: true reaction force in, noisy quantised readings out (no I/O)."""
