@@ -1,0 +1,117 @@
+"""Measurements with declared limits, in the spirit of OpenHTF's: name, value, limit, unit, outcome.
+
+A limit is a small callable object with a ``__str__`` that goes into the report (``<= 10``); the
+outcome is an enum. NaN never passes a limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+
+class Outcome(StrEnum):
+    """How a measurement came out."""
+
+    PASS = "pass"
+    FAIL = "fail"
+    #: Reported for information, judged by no limit (e.g. stability on the estimate).
+    INFO = "info"
+
+
+@dataclass(frozen=True)
+class Limit:
+    """``value <op> bound``, with op one of ``<=`` or ``>=``."""
+
+    op: str
+    bound: float
+
+    def __call__(self, value: float) -> bool:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return False
+        return value <= self.bound if self.op == "<=" else value >= self.bound
+
+    def __str__(self) -> str:
+        return f"{self.op} {self.bound:g}"
+
+
+def at_most(bound: float) -> Limit:
+    """A limit that passes values ``<= bound``."""
+    return Limit("<=", float(bound))
+
+
+def at_least(bound: float) -> Limit:
+    """A limit that passes values ``>= bound``."""
+    return Limit(">=", float(bound))
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One named check of a run.
+
+    Attributes:
+        name: dotted name, e.g. ``valves.max_opens_per_min``.
+        value: the measured value (NaN where nothing could be measured).
+        unit: the unit of ``value`` (``lbf``, ``s``, ``ms``, ``1/min``, ``count``, ``ratio``).
+        limit: the limit it was judged by, or None for information only.
+        outcome: pass, fail or info.
+        at_s: when in the run the value was reached (the worst moment), if it has one.
+        detail: a sentence for the failure message (which valve, which step, how it died).
+    """
+
+    name: str
+    value: float
+    unit: str
+    limit: Limit | None
+    outcome: Outcome
+    at_s: float | None = None
+    detail: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def judge(
+        cls,
+        name: str,
+        value: float,
+        unit: str,
+        limit: Limit | None,
+        *,
+        at_s: float | None = None,
+        detail: str = "",
+        **extra: Any,
+    ) -> Measurement:
+        """A measurement whose outcome is ``limit(value)`` (INFO when there is no limit)."""
+        outcome = Outcome.INFO if limit is None else Outcome.PASS if limit(value) else Outcome.FAIL
+        return cls(name, float(value), unit, limit, outcome, at_s, detail, dict(extra))
+
+    @property
+    def passed(self) -> bool:
+        return self.outcome is not Outcome.FAIL
+
+    def summary(self) -> str:
+        """One line: ``name = value unit (limit ...) PASS``, with when and why if it failed."""
+        value = "n/a" if math.isnan(self.value) else f"{self.value:.6g}"
+        limit = f" (limit {self.limit})" if self.limit else ""
+        text = f"{self.name} = {value} {self.unit}{limit}: {self.outcome.value.upper()}"
+        if self.outcome is Outcome.FAIL:
+            if self.at_s is not None:
+                text += f" at t = {self.at_s:.1f} s"
+            if self.detail:
+                text += f"; {self.detail}"
+        return text
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form used in ``report.json``."""
+        return {
+            "name": self.name,
+            # JSON has no NaN or infinity: a value that could not be measured is null.
+            "value": self.value if math.isfinite(self.value) else None,
+            "unit": self.unit,
+            "limit": str(self.limit) if self.limit else None,
+            "outcome": self.outcome.value,
+            "at_s": self.at_s,
+            "detail": self.detail,
+            **({"extra": self.extra} if self.extra else {}),
+        }

@@ -1,0 +1,60 @@
+"""The record of one run: plain arrays that every check reads.
+
+A live run, a simulated run and a recorded trace all become a :class:`RunRecord`, so the same
+check code judges all three.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class RunRecord:
+    """Everything a run produced, one row per load-cell sample plus event lists.
+
+    Per-sample arrays (all the same length): ``t_s`` (sample time), ``setpoint_lbf``,
+    ``deadband_lbf``, ``force_true_lbf`` (the plant's real reaction force), ``force_measured_lbf``
+    (what the load cell sent), ``estimate_lbf`` (the controller's, NaN where not reported),
+    ``fill``/``vent`` (valve states in force at the sample), ``off_bottom``, ``wet_weight_lbf``,
+    ``cylinder_air_kg``, ``air_per_buoyancy_kg_per_lbf`` (what 1 lbf of buoyancy costs in air at
+    that depth), ``latency_s`` (LoadCell sent → its ValveCmd received, NaN if missed),
+    ``schedule_error_s`` (how late the bench sent the frame; 0 on a simulated clock).
+
+    Events: ``valve_t_s``/``valve_fill``/``valve_vent`` (every command applied, at the time it
+    took effect), ``heartbeat_t_s`` (ControllerStatus arrivals), ``counter_mismatches``,
+    ``controller_failures`` (``(t_s, how)`` for a controller that died, hung or was cut off).
+    """
+
+    clock: str
+    sample_period_s: float
+    duration_s: float
+    t_s: np.ndarray
+    setpoint_lbf: np.ndarray
+    deadband_lbf: np.ndarray
+    force_true_lbf: np.ndarray
+    force_measured_lbf: np.ndarray
+    estimate_lbf: np.ndarray
+    fill: np.ndarray
+    vent: np.ndarray
+    off_bottom: np.ndarray
+    wet_weight_lbf: np.ndarray
+    cylinder_air_kg: np.ndarray
+    air_per_buoyancy_kg_per_lbf: np.ndarray
+    latency_s: np.ndarray
+    schedule_error_s: np.ndarray
+    valve_t_s: np.ndarray
+    valve_fill: np.ndarray
+    valve_vent: np.ndarray
+    heartbeat_t_s: np.ndarray
+    initial_cylinder_air_kg: float
+    final_cylinder_air_kg: float
+    initial_buoyancy_lbf: float
+    counter_mismatches: int = 0
+    controller_failures: list[tuple[float, str]] = field(default_factory=list)
+
+    @property
+    def samples(self) -> int:
+        return int(self.t_s.size)

@@ -1,0 +1,236 @@
+"""The controller under test: where it runs and how the bench knows it is still there.
+
+- ``ma`` / ``kf`` on the in-process virtual bus: the firmware stub on a thread, on its own bus
+  object of the same virtual channel (so it is a separate node, as on a real bus).
+- ``ma`` / ``kf`` on any other bus: the firmware stub as a separate process. With the bench spec
+  ``slcan-pty`` the stub presents itself as an slcan USB-CAN adapter on a pseudo-terminal and the
+  bench opens it with python-can's slcan driver, exactly as it would a CANable.
+- ``external``: a controller already on the bus (a real ECU, anyone's controller).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import selectors
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+
+import can
+
+from hil.bus import open_bus
+from hil.errors import ControllerError
+from hil.protocol import Codec, ControllerStatus
+
+CONTROLLERS = ("ma", "kf", "external")
+#: Bench bus spec meaning: start the stub as an slcan adapter on a pty and open that.
+SLCAN_PTY = "slcan-pty"
+
+
+@dataclass(frozen=True)
+class StubSettings:
+    """What the stub is started with (the Kalman model rates are the controller's belief)."""
+
+    controller: str
+    deadband_lbf: float
+    kf_fill_rate_lbf_per_s: float = 6.0
+    kf_vent_rate_lbf_per_s: float = 6.0
+
+    def argv(self) -> list[str]:
+        return [
+            "--controller", self.controller,
+            "--deadband", f"{self.deadband_lbf:g}",
+            "--kf-fill-rate", f"{self.kf_fill_rate_lbf_per_s:g}",
+            "--kf-vent-rate", f"{self.kf_vent_rate_lbf_per_s:g}",
+        ]
+
+
+class ControllerUnderTest:
+    """Base: an external controller the bench neither starts nor stops."""
+
+    description = "external controller on the bus"
+
+    def start(self) -> None:
+        """Bring the controller up (nothing to do for an external one)."""
+
+    def stop(self) -> None:
+        """Take it down again; safe to call twice."""
+
+    def gone(self) -> str | None:
+        """Why the controller is no longer there, or None while it may be."""
+        return None
+
+
+class StubThread(ControllerUnderTest):
+    """The firmware stub on a thread, on its own bus object of the same virtual channel."""
+
+    def __init__(self, channel: str, settings: StubSettings, codec: Codec):
+        from firmware_stub.node import ControllerNode
+
+        self.description = f"firmware stub '{settings.controller}' on a thread"
+        self._bus = can.Bus(interface="virtual", channel=channel)
+        self._node = ControllerNode(
+            self._bus,
+            controller=settings.controller,
+            deadband_lbf=settings.deadband_lbf,
+            kf_fill_rate_lbf_per_s=settings.kf_fill_rate_lbf_per_s,
+            kf_vent_rate_lbf_per_s=settings.kf_vent_rate_lbf_per_s,
+            codec=codec,
+        )
+
+    def start(self) -> None:
+        self._node.start()
+
+    def stop(self) -> None:
+        self._node.stop()
+        self._bus.shutdown()
+
+    def gone(self) -> str | None:
+        if not self._node.is_running():
+            error = self._node.error
+            return f"stub thread stopped ({error})" if error else "stub thread stopped"
+        return None
+
+
+class StubProcess(ControllerUnderTest):
+    """The firmware stub as a separate process (``python -m firmware_stub``).
+
+    Args:
+        bus_spec: the bus for the stub, or None with ``slcan_pty`` to make it an slcan adapter.
+        settings: controller and deadband.
+        slcan_pty: start it with ``--slcan-pty``; :attr:`device` is then its pty path.
+    """
+
+    def __init__(self, bus_spec: str | None, settings: StubSettings, *, slcan_pty: bool = False):
+        self.bus_spec = bus_spec
+        self.settings = settings
+        self.slcan_pty = slcan_pty
+        self.device: str | None = None
+        self.description = (
+            f"firmware stub '{settings.controller}' as a process on "
+            + ("an slcan pseudo-terminal" if slcan_pty else str(bus_spec))
+        )
+        self._process: subprocess.Popen | None = None
+
+    def start(self, timeout_s: float = 20.0) -> None:
+        argv = [sys.executable, "-m", "firmware_stub", *self.settings.argv()]
+        argv += ["--slcan-pty"] if self.slcan_pty else ["--bus", str(self.bus_spec)]
+        self._process = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+            text=True, bufsize=1,
+        )
+        deadline = time.monotonic() + timeout_s
+        selector = selectors.DefaultSelector()
+        selector.register(self._process.stdout, selectors.EVENT_READ)
+        try:
+            while time.monotonic() < deadline:
+                if not selector.select(timeout=max(deadline - time.monotonic(), 0.0)):
+                    break
+                line = self._process.stdout.readline()
+                if not line:
+                    break
+                if line.startswith("slcan device:"):
+                    self.device = line.split(":", 1)[1].strip()
+                if line.strip() == "firmware-stub ready":
+                    return
+        finally:
+            selector.close()
+        self.stop()
+        stderr = self._process.stderr.read().strip() if self._process.stderr else ""
+        raise ControllerError(
+            f"the firmware stub did not come up within {timeout_s:g} s "
+            f"({' '.join(argv[1:])}): {stderr or 'no message'}"
+        )
+
+    def stop(self) -> None:
+        process = self._process
+        if process is None or process.poll() is not None:
+            return
+        process.terminate()
+        try:
+            process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=5)
+
+    def gone(self) -> str | None:
+        process = self._process
+        if process is None or process.poll() is None:
+            return None
+        code = process.returncode
+        if code < 0:
+            with contextlib.suppress(ValueError):
+                import signal
+
+                return f"process was killed by {signal.Signals(-code).name}"
+            return f"process was killed by signal {-code}"
+        return f"process exited with code {code}"
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid if self._process else None
+
+
+def wait_for_heartbeat(bus: can.BusABC, codec: Codec, timeout_s: float) -> bool:
+    """Wait until a ControllerStatus arrives (the controller is on the bus); True if it did."""
+    status_id = codec.frame_id(ControllerStatus)
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        msg = bus.recv(timeout=left)
+        if msg is not None and msg.arbitration_id == status_id:
+            return True
+    return False
+
+
+def virtual_channel() -> str:
+    """A virtual channel no other run in this process or machine shares."""
+    virtual_channel.count += 1  # type: ignore[attr-defined]
+    return f"hil-{os.getpid()}-{virtual_channel.count}"  # type: ignore[attr-defined]
+
+
+virtual_channel.count = 0  # type: ignore[attr-defined]
+
+
+def open_bench_bus(
+    bus_spec: str | None, controller: str, settings: StubSettings, codec: Codec
+) -> tuple[can.BusABC, ControllerUnderTest, str]:
+    """Open the bench's bus and put the controller on it; return (bus, controller, spec used).
+
+    With no spec and a stub controller, the in-process virtual bus is used.
+    """
+    if controller not in CONTROLLERS:
+        raise ControllerError(f"--controller must be one of {', '.join(CONTROLLERS)}, "
+                              f"got {controller!r}")
+    if controller == "external":
+        if bus_spec == SLCAN_PTY:
+            raise ControllerError("slcan-pty starts the firmware stub; an external controller "
+                                  "needs the bus it is on, e.g. --bus slcan:/dev/ttyACM0")
+        return open_bus(bus_spec), ControllerUnderTest(), bus_spec or "python-can config"
+    if bus_spec is None or bus_spec.startswith("virtual"):
+        channel = bus_spec.partition(":")[2] if bus_spec else ""
+        channel = channel or virtual_channel()
+        bus = can.Bus(interface="virtual", channel=channel)
+        stub: ControllerUnderTest = StubThread(channel, settings, codec)
+        stub.start()
+        return bus, stub, f"virtual:{channel}"
+    if bus_spec == SLCAN_PTY:
+        process = StubProcess(None, settings, slcan_pty=True)
+        process.start()
+        if process.device is None:
+            process.stop()
+            raise ControllerError("the firmware stub did not print its slcan device path")
+        try:
+            return open_bus(f"slcan:{process.device}"), process, f"slcan:{process.device}"
+        except Exception:
+            process.stop()
+            raise
+    bus = open_bus(bus_spec)
+    process = StubProcess(bus_spec, settings)
+    try:
+        process.start()
+    except Exception:
+        bus.shutdown()
+        raise
+    return bus, process, bus_spec

@@ -1,0 +1,446 @@
+"""The closed loop: the bench plays the plant and the load cell against a controller on a bus.
+
+One code path, two clocks:
+
+- **fast** (simulated time, lock-step): after each LoadCell frame the bench waits, with a
+  wall-clock timeout, for the ValveCmd that echoes its counter, then applies it at the sample time
+  plus a modelled controller latency. Runs as fast as the bus allows and is bit-reproducible.
+- **realtime**: LoadCell frames leave on absolute wall-clock deadlines (sleep, then spin the last
+  part); every ValveCmd is applied to the plant at the moment it arrived. The bench measures its
+  own lateness on every frame, so a late bench makes the run inconclusive, not the controller bad.
+
+The plant always advances on the nominal sample grid plus the command arrival times, so the
+physics is the same in both clocks.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from hil.checks.builder import RecordBuilder
+from hil.checks.record import RunRecord
+from hil.errors import ControllerError
+from hil.plant import gas
+from hil.plant.model import PlantModel, PlantState
+from hil.protocol import (
+    Codec,
+    ControllerStatus,
+    FrameError,
+    LoadCell,
+    Setpoint,
+    SetpointMode,
+    ValveCmd,
+    ValveMode,
+)
+from hil.runner.realtime import sleep_until
+from hil.scenarios import Scenario
+from hil.sensors.loadcell import LoadCell as LoadCellSensor
+from hil.units import n_to_lbf
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """How the loop runs.
+
+    Attributes:
+        fast: simulated time in lock-step (True) or wall-clock real time (False).
+        controller_latency_s: fast only: when after the sample a reply takes effect.
+        reply_timeout_s: fast only: wall-clock wait for each reply.
+        dead_after_missed: consecutive missed replies after which the controller is reported as
+            stopped (fast: the rest of the run no longer waits for it).
+        setpoint_period_s: Setpoint frames go out on every change and at least this often.
+        spin_s: realtime only: the last part before a deadline is spent spinning, not sleeping.
+    """
+
+    fast: bool = True
+    controller_latency_s: float = 0.01
+    reply_timeout_s: float = 0.5
+    dead_after_missed: int = 10
+    setpoint_period_s: float = 1.0
+    spin_s: float = 0.002
+
+
+@dataclass
+class Snapshot:
+    """The latest state of the loop, for a dashboard to read (replaced whole, never mutated)."""
+
+    t_s: float = 0.0
+    duration_s: float = 0.0
+    setpoint_lbf: float = math.nan
+    deadband_lbf: float = math.nan
+    force_true_lbf: float = math.nan
+    force_measured_lbf: float = math.nan
+    estimate_lbf: float = math.nan
+    fill: bool = False
+    vent: bool = False
+    fill_opens: int = 0
+    vent_opens: int = 0
+    off_bottom: bool = False
+    cylinder_fraction: float = 1.0
+    air_used_g: float = 0.0
+    latency_ms: float = math.nan
+    schedule_error_us: float = math.nan
+    missed_replies: int = 0
+    frames_sent: int = 0
+    frames_received: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+    controller_state: str = "?"
+
+
+@dataclass
+class LoopResult:
+    """What the loop hands back: the record, bus statistics and how it ended."""
+
+    record: RunRecord
+    rejected: Counter
+    frames_sent: int
+    frames_received: int
+    aborted: bool
+    wall_s: float
+    reaction_s: list[float]
+
+
+class ClosedLoop:
+    """Runs one scenario against the controller on ``bus``.
+
+    Args:
+        scenario: setpoints, disturbances, duration.
+        model: the plant.
+        sensor: the load cell.
+        bus: an open python-can bus with the controller on it.
+        codec: the DBC codec.
+        deadband_lbf: the deadband sent in Setpoint frames.
+        options: clock and timeouts.
+        on_frame: called with every frame sent or received (timestamps in run time), e.g. a
+            python-can writer.
+        on_sample: called with each finished trace row (the :data:`COLUMNS` tuple).
+        controller_gone: returns why the controller is gone (a process that exited), or None.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        model: PlantModel,
+        sensor: LoadCellSensor,
+        bus: can.BusABC,
+        codec: Codec,
+        *,
+        deadband_lbf: float,
+        options: LoopOptions | None = None,
+        on_frame: Callable[[can.Message], None] | None = None,
+        on_sample: Callable[[tuple], None] | None = None,
+        controller_gone: Callable[[], str | None] | None = None,
+    ):
+        self.scenario = scenario
+        self.model = model
+        self.sensor = sensor
+        self.bus = bus
+        self.codec = codec
+        self.deadband_lbf = deadband_lbf
+        self.options = options or LoopOptions()
+        self.on_frame = on_frame
+        self.on_sample = on_sample
+        self.controller_gone = controller_gone
+        self._last_row: tuple | None = None
+        self.period_s = sensor.period_s
+        self._ids = {
+            codec.frame_id(ValveCmd): ValveCmd,
+            codec.frame_id(ControllerStatus): ControllerStatus,
+        }
+        self._own_ids = {codec.frame_id(LoadCell), codec.frame_id(Setpoint)}
+
+    # -- the run -------------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event | None = None) -> LoopResult:
+        """Run to the end of the scenario, or until ``stop`` is set or Ctrl-C.
+
+        Raises:
+            ControllerError: in fast mode, if the controller never answers a LoadCell frame:
+                lock-step needs the reply contract, so such a controller must run in real time.
+        """
+        opts = self.options
+        model, sensor, period = self.model, self.sensor, self.period_s
+        state = model.initial_state()
+        first = model.observe(state)
+        self.builder = builder = RecordBuilder(
+            "fast" if opts.fast else "realtime",
+            period,
+            state.cylinder_air_kg,
+            n_to_lbf(first.buoyancy_n),
+        )
+        self._state = state
+        self._valves = (False, False)
+        self._rejected: Counter = Counter()
+        self._sent = self._received = 0
+        self._reaction_s: list[float] = []
+        self._pending: dict[int, tuple] = {}  # counter -> (k, sent wall time, partial row)
+        self._consecutive_missed = 0
+        self._answered = 0
+        self._missed_total = 0
+        self._last_row: tuple | None = None
+        self._late_replies = 0
+        self._expired: dict[int, None] = {}  # recently missed counters, oldest first
+        self._dead = False
+        self._last_status: ControllerStatus | None = None
+        self._fill_opens = self._vent_opens = 0
+        samples = round(self.scenario.duration_s / period)
+        setpoint_counter = 0
+        last_setpoint: tuple[float, float] | None = None
+        last_setpoint_t = -math.inf
+        aborted = False
+        wall_start = time.perf_counter()
+        self._t0 = wall_start
+        try:
+            for k in range(samples):
+                if stop is not None and stop.is_set():
+                    aborted = True
+                    break
+                t = k * period
+                if opts.fast:
+                    self._now = t
+                else:
+                    self._receive_until(self._t0 + t)
+                    late_s = sleep_until(self._t0 + t, spin_s=opts.spin_s) - (self._t0 + t)
+                self._expire_pending(k)
+                self._advance_to(t)
+                sp = self.scenario.setpoint.setpoint_lbf(t)
+                if (sp, self.deadband_lbf) != last_setpoint or (
+                    t - last_setpoint_t >= opts.setpoint_period_s - 1e-9
+                ):
+                    self._send(
+                        Setpoint(sp, self.deadband_lbf, SetpointMode.REGULATE,
+                                 setpoint_counter & 0xFF), t)
+                    setpoint_counter += 1
+                    last_setpoint, last_setpoint_t = (sp, self.deadband_lbf), t
+                out = model.observe(self._state)
+                reading = sensor.sample(t, out.reaction_force_n)
+                counter = k & 0xFF
+                sent_wall = self._send(
+                    LoadCell(reading.force_lbf, counter, reading.saturated, False,
+                             reading.motors_running), t)
+                kg_per_lbf = 1.0 / n_to_lbf(gas.buoyancy_per_air_mass_n_per_kg(
+                    out.ambient_pressure_pa, model.temperature_k, model.water_density))
+                row = [t, sp, self.deadband_lbf, n_to_lbf(out.reaction_force_n),
+                       reading.force_lbf, math.nan, self._valves[0], self._valves[1],
+                       out.off_bottom, n_to_lbf(out.wet_weight_n),
+                       self._state.cylinder_air_kg, kg_per_lbf, math.nan,
+                       0.0 if opts.fast else late_s]
+                self._pending[counter] = (k, sent_wall, row)
+                if opts.fast:
+                    self._await_reply(counter, t)
+            else:
+                if not opts.fast:
+                    self._receive_until(self._t0 + samples * period)
+            self._expire_pending(samples + 1)
+            self._advance_to(samples * period if not aborted else self._state.t_s)
+        except KeyboardInterrupt:
+            aborted = True
+            self._expire_pending(None)
+        builder.final_cylinder_air_kg = self._state.cylinder_air_kg
+        record = builder.build(None if aborted else self.scenario.duration_s)
+        return LoopResult(
+            record=record,
+            rejected=self._rejected,
+            frames_sent=self._sent,
+            frames_received=self._received,
+            aborted=aborted,
+            wall_s=time.perf_counter() - wall_start,
+            reaction_s=self._reaction_s,
+        )
+
+    # -- plant ---------------------------------------------------------------------------------
+
+    def _advance_to(self, t_s: float) -> None:
+        state: PlantState = self._state
+        if t_s > state.t_s:
+            self._state = self.model.step(state, self._valves[0], self._valves[1], t_s - state.t_s)
+
+    def _apply(self, fill: bool, vent: bool, t_s: float) -> None:
+        """The valves change at ``t_s``: run the plant up to then on the old command."""
+        self._advance_to(t_s)
+        if (fill, vent) != self._valves or not self.builder.valve_events:
+            if fill and not self._valves[0]:
+                self._fill_opens += 1
+            if vent and not self._valves[1]:
+                self._vent_opens += 1
+            self._valves = (fill, vent)
+            self.builder.valve_events.append((max(t_s, self._state.t_s), fill, vent))
+
+    # -- bus -----------------------------------------------------------------------------------
+
+    def _send(self, frame, t_s: float) -> float:
+        msg = self.codec.encode(frame)
+        msg.timestamp = t_s
+        wall = time.perf_counter()
+        self.bus.send(msg)
+        self._sent += 1
+        if self.on_frame is not None:
+            self.on_frame(msg)
+        return wall
+
+    def _run_time(self, wall: float) -> float:
+        return self._now if self.options.fast else wall - self._t0
+
+    def _handle(self, msg: can.Message, wall: float) -> int | None:
+        """Decode and act on one received frame; return the counter it answered, if any."""
+        self._received += 1
+        run_t = self._run_time(wall)
+        frame_type = self._ids.get(msg.arbitration_id)
+        if frame_type is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+            if msg.is_error_frame:
+                self._rejected["error_frame"] += 1
+            elif msg.arbitration_id in self._own_ids and not msg.is_extended_id:
+                self._rejected["foreign_bench_frame"] += 1
+            else:
+                self._rejected["unknown_id"] += 1
+            self._log(msg, run_t)
+            return None
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError as error:
+            self._rejected[error.kind] += 1
+            self._log(msg, run_t)
+            return None
+        if isinstance(frame, ControllerStatus):
+            at = run_t + (self.options.controller_latency_s if self.options.fast else 0.0)
+            self.builder.heartbeats.append(at)
+            self._last_status = frame
+            self._log(msg, at)
+            return None
+        self._answered += 1
+        pending = self._pending.pop(frame.echo_counter, None)
+        apply_at = self._now + self.options.controller_latency_s if self.options.fast else run_t
+        self._log(msg, apply_at)
+        self._apply(frame.fill, frame.vent, apply_at)
+        if not self.options.fast:
+            self._reaction_s.append(time.perf_counter() - wall)
+        if pending is None:
+            if frame.echo_counter in self._expired:
+                self._late_replies += 1  # answered after the next frame left: already missed
+            elif frame.mode is not ValveMode.WATCHDOG:  # a watchdog close echoes on purpose
+                self.builder.counter_mismatches += 1
+            return None
+        _, sent_wall, row = pending
+        row[5] = frame.estimate_lbf
+        row[6], row[7] = frame.fill, frame.vent
+        row[12] = wall - sent_wall
+        self._finish(row)
+        self._consecutive_missed = 0
+        return frame.echo_counter
+
+    def _log(self, msg: can.Message, t_s: float) -> None:
+        if self.on_frame is not None:
+            msg.timestamp = t_s
+            self.on_frame(msg)
+
+    def _await_reply(self, counter: int, t_s: float) -> None:
+        """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""
+        timeout = 0.0 if self._dead else self.options.reply_timeout_s
+        deadline = time.perf_counter() + timeout
+        while True:
+            remaining = deadline - time.perf_counter()
+            msg = self.bus.recv(timeout=max(remaining, 0.0))
+            if msg is None:
+                break
+            if self._handle(msg, time.perf_counter()) == counter:
+                # Drain whatever came with it (a heartbeat sent alongside) without waiting.
+                while (extra := self.bus.recv(timeout=0.0)) is not None:
+                    self._handle(extra, time.perf_counter())
+                return
+        self._expire_pending(None)
+
+    def _receive_until(self, deadline_wall: float) -> None:
+        """Realtime: take frames as they come until shortly before ``deadline_wall``."""
+        spin = self.options.spin_s
+        while True:
+            remaining = deadline_wall - time.perf_counter() - spin
+            if remaining <= 0:
+                return
+            msg = self.bus.recv(timeout=remaining)
+            if msg is not None:
+                self._handle(msg, time.perf_counter())
+
+    def _expire_pending(self, before_k: int | None) -> None:
+        """Rows whose reply did not come in time are finished as missed replies."""
+        for counter, (k, _, row) in list(self._pending.items()):
+            if before_k is None or k < before_k:
+                del self._pending[counter]
+                self._expired[counter] = None
+                if len(self._expired) > 16:
+                    del self._expired[next(iter(self._expired))]
+                self._consecutive_missed += 1
+                self._finish(row)
+                self._check_alive(row[0])
+
+    def _check_alive(self, t_s: float) -> None:
+        if self._dead:
+            return
+        gone = self.controller_gone() if self.controller_gone else None
+        if gone is None and self._consecutive_missed < self.options.dead_after_missed:
+            return
+        if self.options.fast and not self._answered:
+            raise ControllerError(
+                "no ValveCmd answered the first "
+                f"{self._consecutive_missed} LoadCell frames (waited "
+                f"{self.options.reply_timeout_s:g} s for each). In --fast mode the bench waits "
+                "for a ValveCmd echoing each LoadCell counter (the reply contract, "
+                "docs/protocol.md)"
+                + (f"; the controller {gone}" if gone else
+                   ". Is the controller on this bus? One that does not answer every frame can "
+                   "only be run with --realtime")
+            )
+        self._dead = True
+        how = gone or (
+            f"stopped answering: no ValveCmd for {self._consecutive_missed} consecutive "
+            "LoadCell frames"
+        )
+        self.builder.controller_failures.append((t_s, how))
+
+    def _finish(self, row: list) -> None:
+        finished = tuple(row)
+        if math.isnan(finished[12]):
+            self._missed_total += 1
+        self._last_row = finished
+        self.builder.add_row(finished)
+        if self.on_sample is not None:
+            self.on_sample(finished)
+
+    def snapshot(self) -> Snapshot:
+        """The loop's latest state, built on the caller's thread from references the loop
+        swaps atomically: a dashboard never slows the loop down or blocks it."""
+        row = self._last_row
+        if row is None:
+            return Snapshot(duration_s=self.scenario.duration_s)
+        builder = self.builder
+        cylinder = row[10]
+        status = self._last_status
+        return Snapshot(
+            t_s=row[0],
+            duration_s=self.scenario.duration_s,
+            setpoint_lbf=row[1],
+            deadband_lbf=row[2],
+            force_true_lbf=row[3],
+            force_measured_lbf=row[4],
+            estimate_lbf=row[5],
+            fill=self._valves[0],
+            vent=self._valves[1],
+            fill_opens=self._fill_opens,
+            vent_opens=self._vent_opens,
+            off_bottom=row[8],
+            cylinder_fraction=cylinder / builder.initial_cylinder_air_kg,
+            air_used_g=(builder.initial_cylinder_air_kg - cylinder) * 1e3,
+            latency_ms=row[12] * 1e3,
+            schedule_error_us=row[13] * 1e6,
+            missed_replies=self._missed_total,
+            frames_sent=self._sent,
+            frames_received=self._received,
+            rejected=dict(self._rejected),
+            controller_state=status.state.name if status else "?",
+        )

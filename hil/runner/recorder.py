@@ -1,0 +1,79 @@
+"""Writes a run to disk as it goes: ``trace.csv``, the bus log and ``report.json``.
+
+The bus log is written by python-can's own writers (the file suffix picks one: ``.blf``, ``.asc``,
+``.log``, ``.csv``, ...), so python-can's readers, ``cantools decode`` and CANoe can read it.
+Everything is flushed and closed in :meth:`Recorder.close`, which the runner calls in a
+``finally``: a Ctrl-C or a dying controller loses nothing recorded until then.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import can
+
+from hil.checks.builder import BOOL_COLUMNS, COLUMNS
+
+TRACE_NAME = "trace.csv"
+REPORT_NAME = "report.json"
+_BOOL_INDEX = frozenset(i for i, name in enumerate(COLUMNS) if name in BOOL_COLUMNS)
+
+
+def _cell(index: int, value: Any) -> str | int:
+    if index in _BOOL_INDEX:
+        return int(bool(value))
+    if isinstance(value, float) and math.isnan(value):
+        return ""
+    return format(value, ".10g") if isinstance(value, float) else value
+
+
+class Recorder:
+    """Records one run into ``out_dir``.
+
+    Args:
+        out_dir: the folder (created if needed).
+        bus_log: the bus log's file name; its suffix picks python-can's writer.
+    """
+
+    def __init__(self, out_dir: Path, bus_log: str = "bus.blf"):
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.trace_path = self.out_dir / TRACE_NAME
+        self.bus_log_path = self.out_dir / bus_log
+        self.report_path = self.out_dir / REPORT_NAME
+        self._trace_file = self.trace_path.open("w", newline="")
+        self._trace = csv.writer(self._trace_file)
+        self._trace.writerow(COLUMNS)
+        self._bus_log = can.Logger(str(self.bus_log_path))
+        self._closed = False
+
+    def on_sample(self, row: tuple) -> None:
+        """One finished trace row."""
+        self._trace.writerow([_cell(i, v) for i, v in enumerate(row)])
+
+    def on_frame(self, msg: can.Message) -> None:
+        """One frame sent or received (its timestamp already in run time)."""
+        self._bus_log.on_message_received(msg)
+
+    def close(self) -> None:
+        """Flush and close the trace and the bus log; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._trace_file.flush()
+            os.fsync(self._trace_file.fileno())
+        finally:
+            self._trace_file.close()
+            self._bus_log.stop()
+
+    def write_report(self, report: dict[str, Any]) -> None:
+        """Write ``report.json`` atomically (a reader never sees half a report)."""
+        tmp = self.report_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
+        tmp.replace(self.report_path)

@@ -1,0 +1,245 @@
+"""One bench run from options to files: ``run_bench(RunOptions(...)) -> RunResult``.
+
+Opens the bus, puts the controller under test on it, runs the closed loop, judges the record and
+writes ``report.json``, ``trace.csv`` and the bus log into the output folder. Whatever happens
+(Ctrl-C, a controller that dies, a bus error) the files hold everything recorded until then.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import platform
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
+from hil.errors import ConfigError
+from hil.plant.model import PlantModel
+from hil.plant.profile import load_plant_profile
+from hil.protocol import load_codec
+from hil.runner.controller import StubSettings, open_bench_bus
+from hil.runner.loop import ClosedLoop, LoopOptions, LoopResult
+from hil.runner.realtime import configure_realtime, gc_paused, restore_scheduling
+from hil.runner.recorder import Recorder
+from hil.scenarios import Scenario, load_scenario
+from hil.sensors.loadcell import LoadCell
+
+REPORT_SCHEMA = "vbs-hil/report/1"
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Everything ``hil run`` can be told.
+
+    Attributes:
+        scenario: a scenario name or path, or a loaded :class:`Scenario`.
+        controller: ``ma``, ``kf`` (the firmware stub) or ``external``.
+        deadband_lbf: the deadband sent to the controller (default: the scenario's).
+        fast: simulated time (True) or real time (False).
+        bus: a bus spec (``virtual:x``, ``slcan-pty``, ``udp_multicast:...``, ``socketcan:...``),
+            or None for the in-process virtual bus (stub controllers) or python-can's own
+            configuration (external controllers).
+        seed: the load cell's noise seed.
+        duration_s: cut the scenario short.
+        out_dir: where to write the files; None writes none.
+        bus_log: the bus log's file name (its suffix picks python-can's writer).
+        controller_latency_s: fast mode: when after each sample the reply takes effect.
+        limits: check name → bound, over the scenario's and the defaults.
+        plant: a plant profile name or path over the scenario's.
+        kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
+    """
+
+    scenario: str | Path | Scenario = "paper-step"
+    controller: str = "kf"
+    deadband_lbf: float | None = None
+    fast: bool = True
+    bus: str | None = None
+    seed: int = 0
+    duration_s: float | None = None
+    out_dir: Path | None = None
+    bus_log: str = "bus.blf"
+    controller_latency_s: float = 0.01
+    reply_timeout_s: float = 0.5
+    limits: dict[str, float] = field(default_factory=dict)
+    plant: str | None = None
+    kf_fill_rate_lbf_per_s: float = 6.0
+    kf_vent_rate_lbf_per_s: float = 6.0
+
+
+@dataclass
+class RunResult:
+    """The outcome of one run."""
+
+    verdict: Verdict
+    measurements: list[Measurement]
+    report: dict[str, Any]
+    loop: LoopResult
+    out_dir: Path | None
+
+    @property
+    def passed(self) -> bool:
+        return self.verdict is Verdict.PASS
+
+    def check(self, name: str) -> Measurement:
+        """The measurement called ``name``."""
+        for m in self.measurements:
+            if m.name == name:
+                return m
+        raise KeyError(f"no check named {name!r}; checks: "
+                       f"{', '.join(m.name for m in self.measurements)}")
+
+    def failures(self) -> list[Measurement]:
+        return [m for m in self.measurements if m.outcome is Outcome.FAIL]
+
+    def summary(self) -> str:
+        """The verdict and every failed check, one per line."""
+        lines = [f"verdict: {self.verdict.value}"]
+        lines += [f"  {m.summary()}" for m in self.failures()]
+        return "\n".join(lines)
+
+
+def prepare(options: RunOptions) -> tuple[Scenario, float]:
+    """The scenario (with the duration cut applied) and the deadband to run."""
+    scenario = (
+        options.scenario if isinstance(options.scenario, Scenario)
+        else load_scenario(options.scenario)
+    )
+    if options.duration_s is not None:
+        if not options.duration_s > 0:
+            raise ConfigError(f"got {options.duration_s:g}; expected a duration > 0 s",
+                              field="--duration")
+        scenario = dataclasses.replace(
+            scenario, duration_s=min(scenario.duration_s, options.duration_s))
+    if options.plant is not None:
+        scenario = dataclasses.replace(scenario, plant=str(options.plant))
+    deadband = scenario.deadband_lbf if options.deadband_lbf is None else options.deadband_lbf
+    if not (deadband > 0 and math.isfinite(deadband)):
+        raise ConfigError(f"got {deadband!r}; expected a deadband > 0 lbf", field="--deadband")
+    return scenario, float(deadband)
+
+
+def run_bench(
+    options: RunOptions,
+    *,
+    stop: threading.Event | None = None,
+    on_loop: Callable[[ClosedLoop], None] | None = None,
+) -> RunResult:
+    """Run one scenario against one controller; see :class:`RunOptions`.
+
+    Args:
+        stop: set it to end the run early (the report then says ``aborted``).
+        on_loop: called with the loop just before it starts (a dashboard attaches here).
+
+    Raises:
+        ConfigError, BusError, ControllerError: setup problems, with a message for the user.
+    """
+    scenario, deadband = prepare(options)
+    profile = load_plant_profile(scenario.plant)
+    model = PlantModel(profile, scenario.disturbances)
+    sensor = LoadCell(profile.loadcell, np.random.default_rng(options.seed))
+    codec = load_codec()
+    settings = StubSettings(
+        options.controller if options.controller != "external" else "kf", deadband,
+        options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s)
+    limits = {**scenario.limit_overrides(), **options.limits}
+    bus, controller, bus_used = open_bench_bus(options.bus, options.controller, settings, codec)
+    recorder = Recorder(options.out_dir, options.bus_log) if options.out_dir else None
+    scheduling: list[str] = []
+    try:
+        loop = ClosedLoop(
+            scenario, model, sensor, bus, codec,
+            deadband_lbf=deadband,
+            options=LoopOptions(fast=options.fast,
+                                controller_latency_s=options.controller_latency_s,
+                                reply_timeout_s=options.reply_timeout_s),
+            on_frame=recorder.on_frame if recorder else None,
+            on_sample=recorder.on_sample if recorder else None,
+            controller_gone=controller.gone,
+        )
+        if on_loop is not None:
+            on_loop(loop)
+        if not options.fast:
+            scheduling = configure_realtime()
+        try:
+            with gc_paused():
+                result = loop.run(stop)
+        finally:
+            if not options.fast:
+                restore_scheduling()
+    finally:
+        with contextlib.suppress(Exception):
+            controller.stop()
+        with contextlib.suppress(Exception):
+            bus.shutdown()
+        if recorder is not None:
+            recorder.close()
+    measurements = evaluate(result.record, limits)
+    measurements.append(Measurement.judge(
+        "bus.rejected_frames", sum(result.rejected.values()), "count", None,
+        detail=", ".join(f"{k}: {v}" for k, v in sorted(result.rejected.items()))))
+    outcome = verdict(measurements, aborted=result.aborted)
+    report = build_report(
+        options, scenario, deadband, bus_used, controller.description, outcome, measurements,
+        result, scheduling)
+    if recorder is not None:
+        recorder.write_report(report)
+    return RunResult(outcome, measurements, report, result, options.out_dir)
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in ("vbs-hil", "python-can", "cantools", "numpy"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            out[name] = metadata.version(name)
+    return out
+
+
+def build_report(
+    options: RunOptions,
+    scenario: Scenario,
+    deadband: float,
+    bus_used: str,
+    controller_description: str,
+    outcome: Verdict,
+    measurements: list[Measurement],
+    result: LoopResult,
+    scheduling: list[str],
+) -> dict[str, Any]:
+    """The ``report.json`` document (schema in ``docs/report.md``)."""
+    record = result.record
+    simulated = record.duration_s
+    reaction = np.asarray(result.reaction_s)
+    return {
+        "schema": REPORT_SCHEMA,
+        "verdict": outcome.value,
+        "aborted": result.aborted,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "scenario": {"name": scenario.name, "description": scenario.description,
+                     "plant": scenario.plant, "duration_s": scenario.duration_s},
+        "controller": {"kind": options.controller, "description": controller_description,
+                       "deadband_lbf": deadband},
+        "bus": {"spec": bus_used, "frames_sent": result.frames_sent,
+                "frames_received": result.frames_received,
+                "rejected": dict(sorted(result.rejected.items()))},
+        "seed": options.seed,
+        "clock": "fast" if options.fast else "realtime",
+        "controller_latency_s": options.controller_latency_s if options.fast else None,
+        "scheduling": scheduling,
+        "durations": {"simulated_s": simulated, "wall_s": result.wall_s,
+                      "speed_vs_real_time": simulated / result.wall_s if result.wall_s else None},
+        "reaction_latency_p99_us": float(np.percentile(reaction, 99) * 1e6)
+        if reaction.size else None,
+        "samples": record.samples,
+        "controller_failures": [{"t_s": t, "how": how} for t, how in record.controller_failures],
+        "checks": [m.to_dict() for m in measurements],
+        "versions": _versions(),
+    }

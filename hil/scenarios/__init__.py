@@ -1,0 +1,119 @@
+"""Scenarios: the mission the bench plays (setpoints, disturbances, duration, limits).
+
+A scenario is a TOML file in ``fixtures/scenarios/``, loaded into a validated :class:`Scenario`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.checks import resolve_limits
+from hil.config import from_table, load_toml, spec
+from hil.errors import ConfigError
+from hil.paths import fixtures_dir
+from hil.plant.disturbances import Disturbances
+
+
+@dataclass(frozen=True)
+class SetpointProgram:
+    """The reaction-force setpoint over time.
+
+    ``square``: between ``low_lbf`` and ``high_lbf`` with ``period_s``, beginning at ``start``
+    (the paper: 30 lbf amplitude, 105 s period). ``steps``: ``(t_s, setpoint_lbf)`` pairs, each
+    held until the next.
+    """
+
+    kind: str = spec("square", choices=("square", "steps"))
+    low_lbf: float = spec(15.0)
+    high_lbf: float = spec(45.0)
+    period_s: float = spec(105.0, gt=0.0)
+    start: str = spec("high", choices=("high", "low"))
+    steps: tuple[tuple[float, float], ...] = spec(())
+
+    def validate(self) -> None:
+        if self.kind == "square" and self.low_lbf >= self.high_lbf:
+            raise ConfigError(
+                f"low_lbf = {self.low_lbf:g} must be below high_lbf = {self.high_lbf:g}",
+                field="low_lbf",
+            )
+        if self.kind == "steps":
+            if not self.steps:
+                raise ConfigError("a 'steps' program needs at least one [t_s, setpoint_lbf]",
+                                  field="steps")
+            times = [t for t, _ in self.steps]
+            if times[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(times)):
+                raise ConfigError(
+                    f"got times {times}; expected increasing times starting at 0",
+                    field="steps",
+                )
+
+    def setpoint_lbf(self, t_s: float) -> float:
+        """The setpoint at ``t_s``."""
+        if self.kind == "steps":
+            value = self.steps[0][1]
+            for t, sp in self.steps:
+                if t <= t_s:
+                    value = sp
+            return value
+        first_high = self.start == "high"
+        half = int(np.floor(t_s / (self.period_s / 2.0)))
+        return self.high_lbf if (half % 2 == 0) == first_high else self.low_lbf
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A mission for the bench: which plant, which setpoints, which disturbances, how long."""
+
+    name: str = spec("unnamed")
+    description: str = spec("")
+    plant: str = spec("paper", doc="plant profile name or path")
+    duration_s: float = spec(315.0, gt=0.0, le=7 * 24 * 3600.0)
+    deadband_lbf: float = spec(5.0, gt=0.0, le=100.0)
+    setpoint: SetpointProgram = field(default_factory=SetpointProgram)
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    limits: tuple[tuple[str, float], ...] = ()
+
+    def limit_overrides(self) -> dict[str, float]:
+        return dict(self.limits)
+
+
+def scenarios_dir() -> Path:
+    return fixtures_dir() / "scenarios"
+
+
+def known_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    return sorted(p.stem for p in scenarios_dir().glob("*.toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario by name (``fixtures/scenarios/NAME.toml``) or by path.
+
+    Raises:
+        ConfigError: naming the file and field for anything that is not a valid scenario.
+    """
+    path = Path(name_or_path)
+    if path.suffix != ".toml" and not path.exists():
+        candidate = scenarios_dir() / f"{name_or_path}.toml"
+        if not candidate.exists():
+            raise ConfigError(
+                f"no scenario named {str(name_or_path)!r}; known: "
+                f"{', '.join(known_scenarios())}, or a path to a .toml file"
+            )
+        path = candidate
+    table = load_toml(path)
+    table.setdefault("name", path.stem)
+    limits = table.pop("limits", {})
+    if not isinstance(limits, dict):
+        raise ConfigError(f"expected a table of check = bound, got {limits!r}",
+                          source=str(path), field="limits")
+    try:
+        resolve_limits(limits)
+    except ConfigError as error:
+        raise ConfigError(error.message, source=str(path), field=error.field) from None
+    scenario = from_table(Scenario, table, source=str(path))
+    return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items())})
