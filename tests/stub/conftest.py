@@ -1,0 +1,88 @@
+"""A bench-side helper for the firmware-stub tests: a real bus pair and a frame exchanger."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Iterator
+
+import can
+import pytest
+
+from firmware_stub.node import ControllerNode
+from hil.protocol import ControllerStatus, LoadCell, ValveCmd, load_codec
+
+CODEC = load_codec()
+
+
+class BenchSide:
+    """The bench end of a bus: sends frames, collects what the stub answers."""
+
+    def __init__(self, bus: can.BusABC):
+        self.bus = bus
+        self.counter = 0
+
+    def send(self, frame_or_msg) -> None:
+        msg = frame_or_msg if isinstance(frame_or_msg, can.Message) else CODEC.encode(frame_or_msg)
+        self.bus.send(msg)
+
+    def frames(self, duration_s: float) -> list:
+        """Every decodable frame received within ``duration_s``."""
+        out, end = [], time.monotonic() + duration_s
+        while (left := end - time.monotonic()) > 0:
+            msg = self.bus.recv(left)
+            if msg is not None and CODEC.frame_type(msg.arbitration_id) in (
+                ValveCmd,
+                ControllerStatus,
+            ):
+                out.append(CODEC.decode(msg))
+        return out
+
+    def exchange(self, frame: LoadCell, timeout: float = 2.0) -> tuple[ValveCmd, list]:
+        """Send one LoadCell; return its ValveCmd and the other frames that came first."""
+        self.send(frame)
+        before, end = [], time.monotonic() + timeout
+        while (left := end - time.monotonic()) > 0:
+            msg = self.bus.recv(left)
+            if msg is None:
+                break
+            decoded = CODEC.decode(msg)
+            if isinstance(decoded, ValveCmd):
+                return decoded, before
+            before.append(decoded)
+        raise AssertionError(f"no ValveCmd for {frame} within {timeout} s (got {before})")
+
+    def step(self, force_lbf: float, **flags) -> tuple[ValveCmd, list]:
+        """The next LoadCell in sequence."""
+        reply = self.exchange(LoadCell(force_lbf=force_lbf, counter=self.counter, **flags))
+        self.counter = (self.counter + 1) & 0xFF
+        return reply
+
+    def expect_silence(self, duration_s: float) -> None:
+        got = [f for f in self.frames(duration_s) if isinstance(f, ValveCmd)]
+        assert not got, f"unexpected ValveCmd: {got}"
+
+
+@pytest.fixture
+def channel() -> str:
+    return f"stub-test-{uuid.uuid4().hex[:8]}"
+
+
+@pytest.fixture
+def bench_and_node(channel) -> Iterator:
+    """A factory: start a ControllerNode on a virtual bus; get (BenchSide, node). All cleaned up."""
+    started = []
+
+    def make(**node_kwargs) -> tuple[BenchSide, ControllerNode]:
+        stub_bus = can.Bus(interface="virtual", channel=channel)
+        bench_bus = can.Bus(interface="virtual", channel=channel)
+        node = ControllerNode(stub_bus, **node_kwargs).start()
+        started.append((node, stub_bus, bench_bus))
+        return BenchSide(bench_bus), node
+
+    yield make
+    for node, stub_bus, bench_bus in started:
+        node.stop()
+        assert not node.is_running
+        stub_bus.shutdown()
+        bench_bus.shutdown()
