@@ -1,0 +1,249 @@
+"""``parse_bus_spec`` and ``open_bus``: see :mod:`hil.bus` for the spec format."""
+
+from __future__ import annotations
+
+import errno
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import can.interfaces
+import can.util
+
+from hil.errors import BusError, BusUnavailableError, ConfigError
+
+SPEC_FORMAT = (
+    "interface[:channel][@bitrate], e.g. virtual:hil, socketcan:vcan0, "
+    "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2, pcan:PCAN_USBBUS1"
+)
+
+#: python-can interfaces that open a serial device (pyserial) named by the channel.
+SERIAL_INTERFACES = frozenset({"slcan", "serial", "robotell", "seeedstudio"})
+
+VCAN_COMMANDS = (
+    "sudo modprobe vcan",
+    "sudo ip link add dev {name} type vcan",
+    "sudo ip link set up {name}",
+)
+
+ALTERNATIVES = (
+    "Alternatives that need no kernel CAN:\n"
+    "  virtual:hil                   in one process (bench and firmware stub on threads)\n"
+    "  slcan:/dev/pts/N              the stub as a separate process: `firmware-stub --slcan-pty`\n"
+    "                                prints the device path (python-can's slcan driver, pyserial)\n"
+    "  udp_multicast:239.74.163.2    separate processes, only inside a private network namespace\n"
+    "                                holding nothing but loopback (see docs/protocol.md)"
+)
+
+_INTERFACE_RE = re.compile(r"[A-Za-z][A-Za-z0-9_\-]*")
+_BITRATE_RE = re.compile(r"(\d+(?:\.\d+)?)([kKmM]?)")
+
+
+class BusSpecError(BusError, ConfigError):
+    """A bus spec string is malformed; the message shows the format."""
+
+
+@dataclass(frozen=True, slots=True)
+class BusSpec:
+    """A parsed ``interface[:channel][@bitrate]``."""
+
+    interface: str
+    channel: str | None = None
+    bitrate: int | None = None
+
+    def __str__(self) -> str:
+        text = self.interface
+        if self.channel is not None:
+            text += f":{self.channel}"
+        if self.bitrate is not None:
+            text += f"@{self.bitrate}"
+        return text
+
+    def kwargs(self) -> dict[str, Any]:
+        """The ``can.Bus`` keyword arguments of this spec."""
+        out: dict[str, Any] = {"interface": self.interface}
+        if self.channel is not None:
+            out["channel"] = self.channel
+        if self.bitrate is not None:
+            out["bitrate"] = self.bitrate
+        return out
+
+
+def _malformed(spec: object, why: str) -> BusSpecError:
+    return BusSpecError(f"bus spec {spec!r}: {why}; the format is {SPEC_FORMAT}")
+
+
+def parse_bus_spec(spec: str) -> BusSpec:
+    """Parse ``interface[:channel][@bitrate]``; the bit rate may be written 500000, 500k or 1M.
+
+    >>> parse_bus_spec("slcan:/dev/ttyACM0@500k")
+    BusSpec(interface='slcan', channel='/dev/ttyACM0', bitrate=500000)
+    >>> parse_bus_spec("udp_multicast:ff15:7079:7468:6f6e:6465:6d6f:6d63:6173").channel
+    'ff15:7079:7468:6f6e:6465:6d6f:6d63:6173'
+
+    Raises:
+        BusSpecError: if the string does not have that shape.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise _malformed(spec, "empty")
+    text = spec.strip()
+    bitrate = None
+    if "@" in text:
+        text, _, rate = text.rpartition("@")
+        match = _BITRATE_RE.fullmatch(rate)
+        if not match:
+            raise _malformed(spec, f"bit rate {rate!r} is not a number like 500000, 500k or 1M")
+        factor = {"": 1, "k": 1_000, "m": 1_000_000}[match.group(2).lower()]
+        bitrate = round(float(match.group(1)) * factor)
+        if bitrate <= 0:
+            raise _malformed(spec, "the bit rate must be positive")
+    interface, colon, channel = text.partition(":")
+    if not _INTERFACE_RE.fullmatch(interface):
+        raise _malformed(spec, f"{interface!r} is not an interface name")
+    if colon and not channel:
+        raise _malformed(spec, "the channel after ':' is empty")
+    return BusSpec(interface=interface.lower(), channel=channel or None, bitrate=bitrate)
+
+
+def open_bus(spec: str | BusSpec | None = None, **kwargs: Any) -> can.BusABC:
+    """Open a CAN bus from a spec, or from python-can's own configuration if ``spec`` is None.
+
+    Keyword arguments go to ``can.Bus`` (and win over the spec). For slcan,
+    ``sleep_after_open=0`` is passed unless given: python-can otherwise sleeps 2 s after opening
+    the serial port, which neither the stub's pseudo-terminal nor a CANable needs.
+
+    Raises:
+        BusSpecError: the spec is malformed.
+        BusUnavailableError: the interface, driver or device does not exist here; the message
+            says what does (serial ports, python-can's interface names, how to make vcan0).
+    """
+    if spec is not None:
+        parsed = spec if isinstance(spec, BusSpec) else parse_bus_spec(spec)
+        kwargs = {**parsed.kwargs(), **kwargs}
+    config = _resolve_config(kwargs)
+    interface = config.get("interface")
+    channel = config.get("channel")
+    label = str(spec) if spec is not None else _label(interface, channel)
+    if interface not in can.interfaces.VALID_INTERFACES:
+        raise _unknown_interface(label, interface)
+    if interface == "slcan":
+        kwargs.setdefault("sleep_after_open", 0)
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as error:
+        raise _explain(label, interface, channel, error) from error
+
+
+def _resolve_config(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """What python-can will use, to name it in errors and to pick per-interface defaults."""
+    given = {k: v for k, v in kwargs.items() if k not in ("config_context", "ignore_config")}
+    if kwargs.get("ignore_config"):
+        return given
+    context = kwargs.get("config_context")
+    try:
+        return can.util.load_config(config=given, context=context)
+    except can.CanInterfaceNotImplementedError:
+        interface = _configured_interface(given, context)
+        if interface is None:
+            raise BusUnavailableError(
+                "no CAN bus given and none configured: pass a spec "
+                f"({SPEC_FORMAT}), or configure python-can (a [default] section in ~/can.conf "
+                "with interface and channel, or the CAN_INTERFACE and CAN_CHANNEL variables)"
+            ) from None
+        raise _unknown_interface(_label(interface, kwargs.get("channel")), interface) from None
+
+
+def _configured_interface(given: dict[str, Any], context: str | None) -> str | None:
+    """The interface name python-can would find, in its own order of sources, unvalidated."""
+    sources = [
+        given,
+        can.rc,
+        can.util.load_environment_config(context),
+        can.util.load_environment_config(),
+        can.util.load_file_config(None, context or "default"),
+        can.util.load_file_config(None),
+    ]
+    for source in sources:
+        name = source.get("interface") or source.get("bustype")
+        if name:
+            return str(name)
+    return None
+
+
+def _label(interface: object, channel: object) -> str:
+    return f"{interface}:{channel}" if channel is not None else str(interface)
+
+
+def _unknown_interface(label: str, interface: object) -> BusUnavailableError:
+    names = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
+    return BusUnavailableError(
+        f"{label}: python-can has no interface {interface!r}; it knows: {names}"
+    )
+
+
+def _causes(error: BaseException) -> Iterator[BaseException]:
+    seen = set()
+    while error is not None and id(error) not in seen:
+        seen.add(id(error))
+        yield error
+        error = error.__cause__ or error.__context__
+
+
+def _errno_of(error: BaseException) -> int | None:
+    for cause in _causes(error):
+        if isinstance(cause, OSError) and cause.errno is not None:
+            return cause.errno
+        number = getattr(cause, "errno", None)  # pyserial's SerialException(errno, text)
+        if isinstance(number, int):
+            return number
+    return None
+
+
+def vcan_help(channel: str | None) -> str:
+    """The exact commands that create a vcan device, and what works without one."""
+    name = channel if channel and channel.startswith("vcan") else "vcan0"
+    commands = "\n".join(f"    {line.format(name=name)}" for line in VCAN_COMMANDS)
+    return f"To create a virtual CAN device (root, vcan kernel module):\n{commands}\n{ALTERNATIVES}"
+
+
+def serial_ports_help() -> str:
+    """The serial ports pyserial finds here."""
+    from serial.tools import list_ports
+
+    ports = sorted(list_ports.comports(), key=lambda p: p.device)
+    if not ports:
+        found = "pyserial finds no serial ports on this machine"
+    else:
+        named = [
+            f"{p.device} ({p.description})" if p.description not in (None, "", "n/a") else p.device
+            for p in ports
+        ]
+        found = "serial ports here: " + ", ".join(named)
+    return (
+        f"{found}. To stand in for an adapter, `firmware-stub --slcan-pty` prints the path of a "
+        "pseudo-terminal that speaks slcan."
+    )
+
+
+def _explain(label: str, interface: str, channel: object, error: Exception) -> BusError:
+    number = _errno_of(error)
+    if interface == "socketcan" and number == errno.EAFNOSUPPORT:
+        return BusUnavailableError(
+            f"{label}: this kernel has no SocketCAN (AF_CAN: [Errno 97] address family not "
+            f"supported).\n{vcan_help(str(channel) if channel else None)}"
+        )
+    if interface == "socketcan" and number == errno.ENODEV:
+        return BusUnavailableError(
+            f"{label}: no CAN network device named {channel!s} ([Errno 19] no such device).\n"
+            f"{vcan_help(str(channel) if channel else None)}"
+        )
+    if interface in SERIAL_INTERFACES and number in (errno.ENOENT, errno.ENXIO, errno.ENODEV):
+        return BusUnavailableError(f"{label}: no serial device {channel!s}; {serial_ports_help()}")
+    if interface == "udp_multicast" and "msgpack" in str(error):
+        return BusUnavailableError(
+            f"{label}: python-can's udp_multicast needs msgpack: "
+            "pip install 'python-can[multicast]'"
+        )
+    return BusUnavailableError(f"{label}: cannot open the bus: {error}")
