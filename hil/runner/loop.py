@@ -278,6 +278,7 @@ class ClosedLoop:
     def _send(self, frame, t_s: float) -> float:
         msg = self.codec.encode(frame)
         msg.timestamp = t_s
+        msg.is_rx = False  # so the bus log tells the bench's frames from the controller's
         wall = time.perf_counter()
         self.bus.send(msg)
         self._sent += 1
