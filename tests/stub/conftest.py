@@ -86,3 +86,83 @@ def bench_and_node(channel) -> Iterator:
         assert not node.is_running
         stub_bus.shutdown()
         bench_bus.shutdown()
+
+
+# --- the stub as a separate process ---------------------------------------------------------
+
+
+class StubProcess:
+    """``python -m firmware_stub ...`` as a child; read its stdout lines with a timeout."""
+
+    def __init__(self, args: list[str], *, prefix: list[str] | None = None, stderr_path=None):
+        import subprocess
+        import sys
+
+        self._stderr = open(stderr_path, "w+b") if stderr_path else subprocess.DEVNULL  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [*(prefix or []), sys.executable, "-m", "firmware_stub", *args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+        )
+        self._out = b""
+
+    def readline(self, timeout: float = 10.0) -> str:
+        """One line of stdout; our own buffer, as select() cannot see into a BufferedReader's."""
+        import os
+        import select
+
+        fd = self.proc.stdout.fileno()
+        end = time.monotonic() + timeout
+        while b"\n" not in self._out:
+            ready, _, _ = select.select([fd], [], [], max(0.0, end - time.monotonic()))
+            if not ready:
+                raise AssertionError(f"firmware-stub printed no line within {timeout} s")
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                raise AssertionError(f"firmware-stub exited early: {self.stderr()}")
+            self._out += chunk
+        line, _, self._out = self._out.partition(b"\n")
+        return line.decode()
+
+    def stderr(self) -> str:
+        if self._stderr is None or isinstance(self._stderr, int):
+            return ""
+        self._stderr.seek(0)
+        return self._stderr.read().decode(errors="replace")
+
+    def stop(self, sig=None, timeout: float = 5.0) -> int:
+        import signal
+        import subprocess
+
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig or signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        return self.proc.returncode
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+        self.proc.stdout.close()
+        if not isinstance(self._stderr, int):
+            self._stderr.close()
+
+
+@pytest.fixture
+def spawn_stub(tmp_path) -> Iterator:
+    """A factory for StubProcess; every child is killed at the end, whatever happened."""
+    children: list[StubProcess] = []
+
+    def spawn(args: list[str], **kwargs) -> StubProcess:
+        child = StubProcess(args, stderr_path=tmp_path / f"stub-{len(children)}.err", **kwargs)
+        children.append(child)
+        return child
+
+    yield spawn
+    for child in children:
+        child.close()
