@@ -133,7 +133,7 @@ class StubProcess(ControllerUnderTest):
                     break
                 if line.startswith("slcan device:"):
                     self.device = line.split(":", 1)[1].strip()
-                if line.strip() == "firmware-stub ready":
+                if line.startswith("firmware-stub ready"):
                     return
         finally:
             selector.close()

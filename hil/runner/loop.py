@@ -188,6 +188,7 @@ class ClosedLoop:
         self._late_replies = 0
         self._expired: dict[int, None] = {}  # recently missed counters, oldest first
         self._dead = False
+        self._bus_dead = False
         self._last_status: ControllerStatus | None = None
         self._fill_opens = self._vent_opens = 0
         samples = round(self.scenario.duration_s / period)
@@ -280,11 +281,41 @@ class ClosedLoop:
         msg.timestamp = t_s
         msg.is_rx = False  # so the bus log tells the bench's frames from the controller's
         wall = time.perf_counter()
-        self.bus.send(msg)
+        if self._bus_dead:
+            return wall
+        try:
+            self.bus.send(msg)
+        except can.CanError as error:
+            self._bus_failed(error)
+            return wall
         self._sent += 1
         if self.on_frame is not None:
             self.on_frame(msg)
         return wall
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        """``bus.recv`` that turns a broken bus into a recorded failure, not a crash."""
+        if self._bus_dead:
+            if timeout > 0 and not self.options.fast:
+                time.sleep(timeout)
+            return None
+        try:
+            return self.bus.recv(timeout=timeout)
+        except can.CanError as error:
+            self._bus_failed(error)
+            return None
+
+    def _bus_failed(self, error: Exception) -> None:
+        # A controller that dies can take its end of the bus with it (an slcan pty closes):
+        # say which happened, once, and let the plant run on with the valves as they were.
+        self._bus_dead = True
+        t = self._state.t_s
+        gone = self.controller_gone() if self.controller_gone else None
+        how = gone or f"the bus failed: {error}"
+        if not self._dead:
+            self._dead = True
+            self.builder.controller_failures.append((t, how))
+        self._rejected["bus_errors"] += 1
 
     def _run_time(self, wall: float) -> float:
         return self._now if self.options.fast else wall - self._t0
@@ -315,7 +346,6 @@ class ClosedLoop:
             self._last_status = frame
             self._log(msg, at)
             return None
-        self._answered += 1
         pending = self._pending.pop(frame.echo_counter, None)
         apply_at = self._now + self.options.controller_latency_s if self.options.fast else run_t
         self._log(msg, apply_at)
@@ -328,6 +358,7 @@ class ClosedLoop:
             elif frame.mode is not ValveMode.WATCHDOG:  # a watchdog close echoes on purpose
                 self.builder.counter_mismatches += 1
             return None
+        self._answered += 1
         _, sent_wall, row = pending
         row[5] = frame.estimate_lbf
         row[6], row[7] = frame.fill, frame.vent
@@ -347,12 +378,12 @@ class ClosedLoop:
         deadline = time.perf_counter() + timeout
         while True:
             remaining = deadline - time.perf_counter()
-            msg = self.bus.recv(timeout=max(remaining, 0.0))
+            msg = self._recv(max(remaining, 0.0))
             if msg is None:
                 break
             if self._handle(msg, time.perf_counter()) == counter:
                 # Drain whatever came with it (a heartbeat sent alongside) without waiting.
-                while (extra := self.bus.recv(timeout=0.0)) is not None:
+                while (extra := self._recv(0.0)) is not None:
                     self._handle(extra, time.perf_counter())
                 return
         self._expire_pending(None)
@@ -364,7 +395,7 @@ class ClosedLoop:
             remaining = deadline_wall - time.perf_counter() - spin
             if remaining <= 0:
                 return
-            msg = self.bus.recv(timeout=remaining)
+            msg = self._recv(remaining)
             if msg is not None:
                 self._handle(msg, time.perf_counter())
 
@@ -387,15 +418,22 @@ class ClosedLoop:
         if gone is None and self._consecutive_missed < self.options.dead_after_missed:
             return
         if self.options.fast and not self._answered:
+            mismatched = self.builder.counter_mismatches
+            if gone:
+                why = f"; the controller {gone}"
+            elif mismatched:
+                why = (f"; {mismatched} ValveCmd frames came, but none echoed the counter of "
+                       "the LoadCell frame it answers. A controller that does not honour the "
+                       "reply contract can only be run with --realtime")
+            else:
+                why = (". Is the controller on this bus? One that does not answer every frame "
+                       "can only be run with --realtime")
             raise ControllerError(
                 "no ValveCmd answered the first "
                 f"{self._consecutive_missed} LoadCell frames (waited "
                 f"{self.options.reply_timeout_s:g} s for each). In --fast mode the bench waits "
                 "for a ValveCmd echoing each LoadCell counter (the reply contract, "
-                "docs/protocol.md)"
-                + (f"; the controller {gone}" if gone else
-                   ". Is the controller on this bus? One that does not answer every frame can "
-                   "only be run with --realtime")
+                "docs/protocol.md)" + why
             )
         self._dead = True
         how = gone or (
