@@ -385,8 +385,8 @@ class ControllerNode:
         if thread is not None and thread is not threading.current_thread():
             thread.join(timeout)
 
-    @property
     def is_running(self) -> bool:
+        """True while the node's thread is serving the bus (a method, like Thread.is_alive)."""
         return self._thread is not None and self._thread.is_alive()
 
     def __enter__(self) -> Self:

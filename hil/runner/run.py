@@ -239,6 +239,17 @@ def build_report(
         "reaction_latency_p99_us": float(np.percentile(reaction, 99) * 1e6)
         if reaction.size else None,
         "samples": record.samples,
+        # What a recorded run needs beyond trace.csv and the bus log to be judged again.
+        "record": {
+            "clock": record.clock,
+            "sample_period_s": record.sample_period_s,
+            "duration_s": record.duration_s,
+            "initial_cylinder_air_kg": record.initial_cylinder_air_kg,
+            "final_cylinder_air_kg": record.final_cylinder_air_kg,
+            "initial_buoyancy_lbf": record.initial_buoyancy_lbf,
+            "counter_mismatches": record.counter_mismatches,
+            "limits": {**scenario.limit_overrides(), **options.limits},
+        },
         "controller_failures": [{"t_s": t, "how": how} for t, how in record.controller_failures],
         "checks": [m.to_dict() for m in measurements],
         "versions": _versions(),

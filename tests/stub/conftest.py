@@ -83,7 +83,7 @@ def bench_and_node(channel) -> Iterator:
     yield make
     for node, stub_bus, bench_bus in started:
         node.stop()
-        assert not node.is_running
+        assert not node.is_running()
         stub_bus.shutdown()
         bench_bus.shutdown()
 

@@ -346,3 +346,25 @@ def test_the_stub_never_imports_the_plant_or_the_sensor_models():
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=60
     )
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_a_bus_that_keeps_failing_stops_the_node_with_a_clear_error(channel):
+    from hil.errors import BusError
+
+    bus = can.Bus(interface="virtual", channel=channel)
+    node = ControllerNode(bus, controller="ma", max_recv_errors=20).start()
+    assert node.is_running()
+    bus.shutdown()  # every recv on a closed virtual bus raises CanOperationError
+    end = time.monotonic() + 3.0
+    while node.is_running() and time.monotonic() < end:
+        time.sleep(0.01)
+    assert not node.is_running()
+    assert isinstance(node.error, BusError)
+    assert "20 receive errors in a row" in str(node.error)
+    assert node.stats().recv_errors == 20
+    try:
+        node.run()  # in the foreground the same failure raises
+    except BusError as error:
+        assert "receive errors in a row" in str(error)
+    else:
+        raise AssertionError("run() returned on a dead bus")
