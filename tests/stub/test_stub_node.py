@@ -7,9 +7,9 @@ import sys
 import time
 
 import can
-from conftest import CODEC, BenchSide
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from stub_helpers import CODEC, BenchSide
 
 from firmware_stub.node import ControllerNode
 from hil.protocol import (

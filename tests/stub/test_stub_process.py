@@ -9,7 +9,7 @@ import time
 
 import can
 import pytest
-from conftest import CODEC, BenchSide
+from stub_helpers import CODEC, BenchSide
 
 from hil.bus import open_bus
 from hil.protocol import ControllerState, ControllerStatus, LoadCell, ValveMode
