@@ -150,6 +150,10 @@ class ClosedLoop:
         self.controller_gone = controller_gone
         self._last_row: tuple | None = None
         self.period_s = sensor.period_s
+        # Spin at most a fifth of a period: at 1 kHz a 2 ms spin would starve the controller.
+        self._spin_s = min(self.options.spin_s, self.period_s / 5.0)
+        # Time kept free before each deadline to build the frame (and to spin).
+        self._guard_s = min(self._spin_s + 0.0003, self.period_s / 3.0)
         self._ids = {
             codec.frame_id(ValveCmd): ValveCmd,
             codec.frame_id(ControllerStatus): ControllerStatus,
@@ -204,17 +208,21 @@ class ClosedLoop:
                     aborted = True
                     break
                 t = k * period
+                deadline = self._t0 + t
                 if opts.fast:
                     self._now = t
                 else:
-                    self._receive_until(self._t0 + t)
-                    late_s = sleep_until(self._t0 + t, spin_s=opts.spin_s) - (self._t0 + t)
+                    # Take replies until just before the deadline, leaving time to build the
+                    # frame, so that the frame leaves on the deadline itself.
+                    self._receive_until(deadline - self._guard_s)
                 self._expire_pending(k)
                 self._advance_to(t)
                 sp = self.scenario.setpoint.setpoint_lbf(t)
                 if (sp, self.deadband_lbf) != last_setpoint or (
                     t - last_setpoint_t >= opts.setpoint_period_s - 1e-9
                 ):
+                    # Ahead of its LoadCell (by the guard time in real time), so the
+                    # controller holds the new setpoint when the sample comes.
                     self._send(
                         Setpoint(sp, self.deadband_lbf, SetpointMode.REGULATE,
                                  setpoint_counter & 0xFF), t)
@@ -223,16 +231,18 @@ class ClosedLoop:
                 out = model.observe(self._state)
                 reading = sensor.sample(t, out.reaction_force_n)
                 counter = k & 0xFF
-                sent_wall = self._send(
-                    LoadCell(reading.force_lbf, counter, reading.saturated, False,
-                             reading.motors_running), t)
+                frame = self.codec.encode(LoadCell(
+                    reading.force_lbf, counter, reading.saturated, False, reading.motors_running))
+                if not opts.fast:
+                    sleep_until(deadline, spin_s=self._spin_s)
+                sent_wall = self._send_message(frame, t)
                 kg_per_lbf = 1.0 / n_to_lbf(gas.buoyancy_per_air_mass_n_per_kg(
                     out.ambient_pressure_pa, model.temperature_k, model.water_density))
                 row = [t, sp, self.deadband_lbf, n_to_lbf(out.reaction_force_n),
                        reading.force_lbf, math.nan, self._valves[0], self._valves[1],
                        out.off_bottom, n_to_lbf(out.wet_weight_n),
                        self._state.cylinder_air_kg, kg_per_lbf, math.nan,
-                       0.0 if opts.fast else late_s]
+                       0.0 if opts.fast else sent_wall - deadline]
                 self._pending[counter] = (k, sent_wall, row)
                 if opts.fast:
                     self._await_reply(counter, t)
@@ -277,7 +287,10 @@ class ClosedLoop:
     # -- bus -----------------------------------------------------------------------------------
 
     def _send(self, frame, t_s: float) -> float:
-        msg = self.codec.encode(frame)
+        return self._send_message(self.codec.encode(frame), t_s)
+
+    def _send_message(self, msg: can.Message, t_s: float) -> float:
+        """Send ``msg``; return the wall time just before it went to the bus."""
         msg.timestamp = t_s
         msg.is_rx = False  # so the bus log tells the bench's frames from the controller's
         wall = time.perf_counter()
@@ -382,17 +395,15 @@ class ClosedLoop:
             if msg is None:
                 break
             if self._handle(msg, time.perf_counter()) == counter:
-                # Drain whatever came with it (a heartbeat sent alongside) without waiting.
-                while (extra := self._recv(0.0)) is not None:
-                    self._handle(extra, time.perf_counter())
+                # A heartbeat is sent before the reply, so it has been handled already; any
+                # other frame waits for the next sample instead of costing a poll here.
                 return
         self._expire_pending(None)
 
     def _receive_until(self, deadline_wall: float) -> None:
-        """Realtime: take frames as they come until shortly before ``deadline_wall``."""
-        spin = self.options.spin_s
+        """Realtime: take frames as they come until ``deadline_wall``."""
         while True:
-            remaining = deadline_wall - time.perf_counter() - spin
+            remaining = deadline_wall - time.perf_counter()
             if remaining <= 0:
                 return
             msg = self._recv(remaining)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import os
+import sys
 import time
 from collections.abc import Iterator
 
@@ -24,25 +25,42 @@ def sleep_until(deadline: float, *, spin_s: float = 0.002) -> float:
             time.sleep(left - spin_s)
 
 
-def configure_realtime(*, priority: int = 50, cpu: int | None = None) -> list[str]:
-    """Ask the OS for SCHED_FIFO and pin to one CPU where it allows; return what happened,
-    one sentence per attempt, so the report can say so."""
+def _thread_ids() -> list[int]:
+    try:
+        return sorted(int(tid) for tid in os.listdir("/proc/self/task"))
+    except OSError:
+        return [0]
+
+
+def configure_realtime(*, priority: int = 50, pin_cpu: int | None = None) -> list[str]:
+    """Ask the OS for SCHED_FIFO for every thread of this process; return what happened, one
+    sentence per attempt, so the report can say so.
+
+    Every thread, not just the loop's: they share one GIL, and a normal-priority thread that
+    holds it while preempted by another process would stall the real-time one (priority
+    inversion through the GIL). Threads started later inherit the policy.
+    """
     notes = []
-    if hasattr(os, "sched_setscheduler"):
+    if not hasattr(os, "sched_setscheduler"):
+        return ["no SCHED_FIFO on this OS; running at normal priority"]
+    param = os.sched_param(priority)
+    refused = None
+    threads = _thread_ids()
+    for tid in threads:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            notes.append(f"SCHED_FIFO priority {priority}")
-        except (PermissionError, OSError) as error:
-            notes.append(f"SCHED_FIFO refused by the OS ({error.strerror or error}); "
-                         "running at normal priority")
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+        except OSError as error:  # PermissionError without CAP_SYS_NICE
+            refused = error
+            break
+    if refused is None:
+        notes.append(f"SCHED_FIFO priority {priority} for all {len(threads)} threads")
     else:
-        notes.append("no SCHED_FIFO on this OS; running at normal priority")
-    if hasattr(os, "sched_setaffinity"):
+        notes.append(f"SCHED_FIFO refused by the OS ({refused.strerror or refused}); "
+                     "running at normal priority")
+    if pin_cpu is not None and hasattr(os, "sched_setaffinity"):
         try:
-            cpus = sorted(os.sched_getaffinity(0))
-            target = cpus[-1] if cpu is None else cpu
-            os.sched_setaffinity(0, {target})
-            notes.append(f"pinned to CPU {target}")
+            os.sched_setaffinity(0, {pin_cpu})
+            notes.append(f"loop pinned to CPU {pin_cpu}")
         except OSError as error:
             notes.append(f"CPU affinity refused ({error.strerror or error})")
     return notes
@@ -50,10 +68,23 @@ def configure_realtime(*, priority: int = 50, cpu: int | None = None) -> list[st
 
 def restore_scheduling() -> None:
     """Back to normal priority and all CPUs (after a real-time run in a long-lived process)."""
-    with contextlib.suppress(AttributeError, OSError):
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    for tid in _thread_ids():
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
     with contextlib.suppress(AttributeError, OSError):
         os.sched_setaffinity(0, range(os.cpu_count() or 1))
+
+
+@contextlib.contextmanager
+def short_gil_switch(interval_s: float = 0.00005) -> Iterator[None]:
+    """Make other Python threads (the stub on the virtual bus, the dashboard) hand the GIL back
+    within ``interval_s`` instead of the default 5 ms, so a deadline is not lost waiting for it."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)
 
 
 @contextlib.contextmanager

@@ -28,7 +28,12 @@ from hil.plant.profile import load_plant_profile
 from hil.protocol import load_codec
 from hil.runner.controller import StubSettings, open_bench_bus
 from hil.runner.loop import ClosedLoop, LoopOptions, LoopResult
-from hil.runner.realtime import configure_realtime, gc_paused, restore_scheduling
+from hil.runner.realtime import (
+    configure_realtime,
+    gc_paused,
+    restore_scheduling,
+    short_gil_switch,
+)
 from hil.runner.recorder import Recorder
 from hil.scenarios import Scenario, load_scenario
 from hil.sensors.loadcell import LoadCell
@@ -170,7 +175,9 @@ def run_bench(
         if not options.fast:
             scheduling = configure_realtime()
         try:
-            with gc_paused():
+            with gc_paused(), (
+                contextlib.nullcontext() if options.fast else short_gil_switch()
+            ):
                 result = loop.run(stop)
         finally:
             if not options.fast:

@@ -60,7 +60,7 @@ class SetpointProgram:
                     value = sp
             return value
         first_high = self.start == "high"
-        half = int(np.floor(t_s / (self.period_s / 2.0)))
+        half = int(t_s // (self.period_s / 2.0))
         return self.high_lbf if (half % 2 == 0) == first_high else self.low_lbf
 
 
