@@ -239,6 +239,7 @@ def main() -> None:
         return
 
     print(f"machine: {machine()}")
+    print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(f"{args.frames} lock-step round trips each, after {WARMUP} warm-up")
     print(f"{'transport':<34}{'p50 us':>9}{'p99 us':>9}{'max us':>10}{'rate/s':>9}{'x RT':>7}")
     runs = {
