@@ -9,7 +9,6 @@ import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 from hil.checks import resolve_limits
 from hil.config import from_table, load_toml, spec
 from hil.errors import ConfigError
