@@ -1,0 +1,186 @@
+"""The firmware stub as a separate process on real SocketCAN: ``python -m firmware_stub --bus
+socketcan:vcan0``, the bench side through ``hil.bus.open_bus("socketcan:vcan0")``.
+
+Every LoadCell frame gets one ValveCmd that echoes its counter; a frame with a bad CRC is
+counted and not answered; the watchdog closes the valves when LoadCell frames stop. The guest
+is slow (qemu software emulation), so the stub's watchdog is widened to 2 s: this checks the
+protocol over the kernel's CAN stack, not latency.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+
+import can
+import pytest
+
+from hil.bus import open_bus
+from hil.protocol import (
+    ControllerStatus,
+    FrameError,
+    LoadCell,
+    ValveCmd,
+    ValveMode,
+    load_codec,
+)
+
+pytestmark = pytest.mark.vcan
+
+CODEC = load_codec()
+WATCHDOG_S = 2.0
+# Python starts ~6x slower in the guest; the stub imports python-can, cantools and numpy.
+STARTUP_TIMEOUT_S = 180.0
+REPLY_TIMEOUT_S = 10.0
+
+
+class Stub:
+    """``python -m firmware_stub ...`` as a child process, its stdout read line by line."""
+
+    def __init__(self, args: list[str], stderr_path):
+        self._stderr_path = stderr_path
+        self._stderr = open(stderr_path, "wb")  # noqa: SIM115 - closed in close()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "firmware_stub", *args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+        )
+        self._buffer = b""
+
+    def readline(self, timeout: float) -> str:
+        fd = self.proc.stdout.fileno()
+        end = time.monotonic() + timeout
+        while b"\n" not in self._buffer:
+            ready, _, _ = select.select([fd], [], [], max(0.0, end - time.monotonic()))
+            if not ready:
+                raise AssertionError(f"firmware-stub printed no line in {timeout} s")
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                raise AssertionError(f"firmware-stub exited early: {self.stderr()}")
+            self._buffer += chunk
+        line, _, self._buffer = self._buffer.partition(b"\n")
+        return line.decode()
+
+    def stderr(self) -> str:
+        self._stderr.flush()
+        with open(self._stderr_path, "rb") as f:
+            return f.read().decode(errors="replace")
+
+    def stop(self, timeout: float = 30.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout)
+        return self.proc.returncode
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+        self.proc.stdout.close()
+        self._stderr.close()
+
+
+@pytest.fixture
+def stub(vcan_channel, tmp_path) -> Iterator[Stub]:
+    child = Stub(
+        [
+            "--bus", f"socketcan:{vcan_channel}",
+            "--controller", "kf",
+            "--setpoint", "0",
+            "--deadband", "1",
+            "--watchdog", str(WATCHDOG_S),
+        ],
+        stderr_path=tmp_path / "stub.err",
+    )  # fmt: skip
+    try:
+        ready = child.readline(STARTUP_TIMEOUT_S)
+        assert ready.startswith("firmware-stub ready"), ready
+        assert vcan_channel in ready, ready
+        yield child
+    finally:
+        child.close()
+
+
+@pytest.fixture
+def bench(vcan_channel) -> Iterator[can.BusABC]:
+    bus = open_bus(f"socketcan:{vcan_channel}")
+    try:
+        yield bus
+    finally:
+        bus.shutdown()
+
+
+def _decode(msg: can.Message):
+    try:
+        return CODEC.decode(msg)
+    except FrameError:
+        return None
+
+
+def _exchange(bench: can.BusABC, frame: LoadCell) -> tuple[ValveCmd, list]:
+    """Send one LoadCell; its ValveCmd, and the other decodable frames that came first."""
+    bench.send(CODEC.encode(frame))
+    before, end = [], time.monotonic() + REPLY_TIMEOUT_S
+    while (left := end - time.monotonic()) > 0:
+        msg = bench.recv(left)
+        if msg is None:
+            break
+        decoded = _decode(msg)
+        if isinstance(decoded, ValveCmd):
+            return decoded, before
+        if decoded is not None:
+            before.append(decoded)
+    raise AssertionError(f"no ValveCmd for {frame} within {REPLY_TIMEOUT_S} s (got {before})")
+
+
+def _frames(bench: can.BusABC, duration_s: float) -> list:
+    out, end = [], time.monotonic() + duration_s
+    while (left := end - time.monotonic()) > 0:
+        msg = bench.recv(left)
+        if msg is not None and (decoded := _decode(msg)) is not None:
+            out.append(decoded)
+    return out
+
+
+def test_stub_process_answers_each_loadcell_over_vcan0(stub, bench):
+    statuses = []
+    for counter in range(25):
+        reply, before = _exchange(bench, LoadCell(force_lbf=20.0, counter=counter))
+        assert reply.echo_counter == counter
+        # 20 lbf above a 0 +/- 1 lbf band: too heavy, so Fill, never both valves.
+        assert reply.mode is ValveMode.REGULATE and reply.fill and not reply.vent
+        statuses += [f for f in before if isinstance(f, ControllerStatus)]
+    assert statuses, "no ControllerStatus heartbeat came over vcan0"
+
+    # A corrupted frame crosses the kernel the same way, is counted and not answered.
+    good = CODEC.encode(LoadCell(force_lbf=20.0, counter=25))
+    data = bytearray(good.data)
+    data[7] ^= 0x5A
+    bench.send(can.Message(arbitration_id=good.arbitration_id, is_extended_id=False, data=data))
+    assert not [f for f in _frames(bench, 0.5) if isinstance(f, ValveCmd)]
+    counter, rejected = 25, []
+    while not rejected and counter < 50:
+        _, before = _exchange(bench, LoadCell(force_lbf=20.0, counter=counter))
+        rejected = [f.rejected_crc for f in before if isinstance(f, ControllerStatus)]
+        counter += 1
+    assert rejected and all(n == 1 for n in rejected), (
+        f"the bad-CRC frame was not counted once in the next heartbeat: {rejected}"
+    )
+
+    # LoadCell frames stop: the watchdog closes both valves once.
+    tripped, end = [], time.monotonic() + WATCHDOG_S + REPLY_TIMEOUT_S
+    while not tripped and (left := end - time.monotonic()) > 0:
+        tripped = [f for f in _frames(bench, min(left, 0.5)) if isinstance(f, ValveCmd)]
+    assert tripped, f"no watchdog ValveCmd within {WATCHDOG_S + REPLY_TIMEOUT_S} s"
+    assert tripped[0].mode is ValveMode.WATCHDOG
+    assert not tripped[0].fill and not tripped[0].vent
+    assert tripped[0].echo_counter == counter - 1
+
+    assert stub.stop() == 0, stub.stderr()
+    assert "Traceback" not in stub.stderr()
