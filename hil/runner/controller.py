@@ -119,26 +119,34 @@ class StubProcess(ControllerUnderTest):
         argv += ["--slcan-pty"] if self.slcan_pty else ["--bus", str(self.bus_spec)]
         self._process = subprocess.Popen(
             argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-            text=True, bufsize=1,
         )
+        # Read the raw pipe with our own line buffer: the device line and the ready line may
+        # come in one read, and a buffered readline() would then leave the selector asleep.
+        fd = self._process.stdout.fileno()
         deadline = time.monotonic() + timeout_s
         selector = selectors.DefaultSelector()
-        selector.register(self._process.stdout, selectors.EVENT_READ)
+        selector.register(fd, selectors.EVENT_READ)
+        pending = b""
         try:
             while time.monotonic() < deadline:
                 if not selector.select(timeout=max(deadline - time.monotonic(), 0.0)):
                     break
-                line = self._process.stdout.readline()
-                if not line:
+                chunk = os.read(fd, 4096)
+                if not chunk:
                     break
-                if line.startswith("slcan device:"):
-                    self.device = line.split(":", 1)[1].strip()
-                if line.startswith("firmware-stub ready"):
-                    return
+                pending += chunk
+                *lines, pending = pending.split(b"\n")
+                for raw in lines:
+                    line = raw.decode(errors="replace")
+                    if line.startswith("slcan device:"):
+                        self.device = line.split(":", 1)[1].strip()
+                    if line.startswith("firmware-stub ready"):
+                        return
         finally:
             selector.close()
         self.stop()
-        stderr = self._process.stderr.read().strip() if self._process.stderr else ""
+        stderr = (self._process.stderr.read().decode(errors="replace").strip()
+                  if self._process.stderr else "")
         raise ControllerError(
             f"the firmware stub did not come up within {timeout_s:g} s "
             f"({' '.join(argv[1:])}): {stderr or 'no message'}"

@@ -182,6 +182,7 @@ class ClosedLoop:
         self._state = state
         self._valves = (False, False)
         self._rejected: Counter = Counter()
+        self._own_frames_seen = 0
         self._sent = self._received = 0
         self._reaction_s: list[float] = []
         self._pending: dict[int, tuple] = {}  # counter -> (k, sent wall time, partial row)
@@ -323,7 +324,15 @@ class ClosedLoop:
         # say which happened, once, and let the plant run on with the valves as they were.
         self._bus_dead = True
         t = self._state.t_s
-        gone = self.controller_gone() if self.controller_gone else None
+        gone = None
+        if self.controller_gone is not None:
+            # A killed process closes its end of the bus a moment before it can be reaped:
+            # give it that moment, so the report says "killed by SIGKILL", not "bus failed".
+            for _ in range(20):
+                gone = self.controller_gone()
+                if gone is not None:
+                    break
+                time.sleep(0.025)
         how = gone or f"the bus failed: {error}"
         if not self._dead:
             self._dead = True
@@ -342,7 +351,8 @@ class ClosedLoop:
             if msg.is_error_frame:
                 self._rejected["error_frame"] += 1
             elif msg.arbitration_id in self._own_ids and not msg.is_extended_id:
-                self._rejected["foreign_bench_frame"] += 1
+                # udp_multicast loops a node's own frames back to it: not a bad frame.
+                self._own_frames_seen += 1
             else:
                 self._rejected["unknown_id"] += 1
             self._log(msg, run_t)
