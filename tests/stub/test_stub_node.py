@@ -125,17 +125,19 @@ def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
 
 def test_watchdog_timing(bench_and_node):
     bench, _ = bench_and_node(controller="ma", setpoint_lbf=0.0)
+    before = time.monotonic()  # the stub's 0.5 s run from its receipt, inside step()
     bench.step(0.0)
-    sent = time.monotonic()
+    after = time.monotonic()
     while True:
         msg = bench.bus.recv(2.0)
         assert msg is not None, "watchdog never tripped"
         frame = CODEC.decode(msg)
         if isinstance(frame, ValveCmd):
             break
-    elapsed = time.monotonic() - sent
+    tripped = time.monotonic()
     assert frame.mode is ValveMode.WATCHDOG
-    assert 0.5 <= elapsed < 0.8  # 0.5 s, plus scheduling slack on a loaded machine
+    assert tripped - before >= 0.5  # never early
+    assert tripped - after < 0.8  # 0.5 s, plus scheduling slack on a loaded machine
 
 
 def _status_after_sync(bench: BenchSide) -> ControllerStatus:
