@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import os
 import platform
 import threading
 import time
@@ -173,7 +174,9 @@ def run_bench(
         if on_loop is not None:
             on_loop(loop)
         if not options.fast:
-            scheduling = configure_realtime()
+            cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+            # The loop thread gets a core to itself where there is more than one.
+            scheduling = configure_realtime(pin_cpu=cpus[-1] if len(cpus) > 1 else None)
         try:
             with gc_paused(), (
                 contextlib.nullcontext() if options.fast else short_gil_switch()
