@@ -14,7 +14,7 @@
 #    (guest crashed or timed out), and when no vcan test ran.
 #
 # Needs the project venv (.venv with python-can and pytest): `make test` creates it first in CI.
-# Runs as root (apt-get, and Debian's /boot/vmlinuz-* is readable by root only).
+# Root is needed only to apt-get install what is missing (CI runs as root).
 # Settings (environment): VBS_VCAN_TIMEOUT (whole guest run, s, default 900),
 # VBS_VCAN_KERNEL (a vmlinuz path), VBS_VCAN_RESULTS (default out/vcan), VBS_VNG_VENV.
 set -euo pipefail
