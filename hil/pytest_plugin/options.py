@@ -1,0 +1,186 @@
+"""The plugin's options: the ``hil`` group on the command line, each also an ini setting.
+
+A command-line option wins over its ini setting, which wins over the default. Every value goes
+through one parser that raises :class:`pytest.UsageError` with the option, the value and what is
+allowed, so a typo stops the session before the first test instead of failing every test.
+
+==================  =================  =========================================================
+option              ini                meaning
+==================  =================  =========================================================
+``--hil-bus``       ``hil_bus``        bus spec (``virtual``, ``slcan-pty``, ``socketcan:can0``,
+                                       ...); default: a fresh in-process virtual channel per run
+``--hil-controller``  ``hil_controller``  ``ma``, ``kf`` or ``external``; default: each test's own
+``--hil-fast`` /    ``hil_clock``      simulated time in lock-step (default) or wall-clock time
+``--hil-realtime``
+``--hil-seed``      ``hil_seed``       the session's noise seed (a test's ``seed=k`` adds k)
+``--hil-out``       ``hil_out``        keep every test's artefacts under this folder
+``--hil-dashboard`` ``hil_dashboard``  show the live dashboard while a run goes
+==================  =================  =========================================================
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from hil.bus import BusSpecError, parse_bus_spec
+from hil.runner.controller import CONTROLLERS, SLCAN_PTY
+
+CLOCKS = ("fast", "realtime")
+#: Bus specs that are not python-can interfaces of their own.
+SPECIAL_BUSES = ("virtual", SLCAN_PTY)
+
+
+def parse_bus(text: str) -> str:
+    """A bus spec as ``hil run --bus`` takes it (``virtual`` alone: a fresh channel per run)."""
+    text = text.strip()
+    if text in SPECIAL_BUSES:
+        return text
+    try:
+        return str(parse_bus_spec(text))
+    except BusSpecError as error:
+        raise pytest.UsageError(f"--hil-bus / hil_bus: {error}") from None
+
+
+def parse_controller(text: str) -> str:
+    text = text.strip().lower()
+    if text not in CONTROLLERS:
+        raise pytest.UsageError(
+            f"--hil-controller / hil_controller: got {text!r}; expected one of "
+            f"{', '.join(CONTROLLERS)} (ma/kf: the firmware stub; external: a board on the bus)"
+        )
+    return text
+
+
+def parse_clock(text: str) -> str:
+    text = text.strip().lower()
+    if text not in CLOCKS:
+        raise pytest.UsageError(
+            f"hil_clock: got {text!r}; expected fast (simulated time) or realtime (wall clock)"
+        )
+    return text
+
+
+def parse_seed(text: str) -> int:
+    try:
+        seed = int(str(text).strip(), 0)
+    except ValueError:
+        raise pytest.UsageError(
+            f"--hil-seed / hil_seed: got {text!r}; expected a whole number >= 0"
+        ) from None
+    if seed < 0:
+        raise pytest.UsageError(f"--hil-seed / hil_seed: got {seed}; expected a number >= 0")
+    return seed
+
+
+@dataclass(frozen=True)
+class HilOptions:
+    """The session's bench options, resolved from the command line, the ini file and defaults.
+
+    Attributes:
+        bus: the bus spec, or None for a fresh in-process virtual channel per run.
+        controller: the controller under test for every test, or None: each test's own.
+        clock: ``fast`` or ``realtime``.
+        seed: the session's seed.
+        out: where every test's artefacts are kept, or None (each test's ``tmp_path``).
+        dashboard: show the live dashboard during runs.
+    """
+
+    bus: str | None = None
+    controller: str | None = None
+    clock: str = "fast"
+    seed: int = 0
+    out: Path | None = None
+    dashboard: bool = False
+
+    @property
+    def fast(self) -> bool:
+        return self.clock == "fast"
+
+    @property
+    def external(self) -> bool:
+        return self.controller == "external"
+
+    def describe(self) -> str:
+        """One line for the report header."""
+        bus = self.bus or "in-process virtual bus, a channel per run"
+        controller = self.controller or "each test's own (stub ma/kf)"
+        clock = "fast (simulated time)" if self.fast else "realtime (wall clock)"
+        return f"bus {bus}; controller {controller}; clock {clock}; seed {self.seed}"
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("hil", "vbs-hil bench (hardware-in-the-loop)")
+    group.addoption(
+        "--hil-bus", dest="hil_bus", metavar="SPEC", type=parse_bus, default=None,
+        help="bench bus: virtual (a fresh in-process channel per run, the default), slcan-pty, "
+        "socketcan:can0, slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2, ... "
+        "(ini: hil_bus)")
+    group.addoption(
+        "--hil-controller", dest="hil_controller", type=parse_controller, default=None,
+        metavar="{" + ",".join(CONTROLLERS) + "}",
+        help="controller under test for every test: ma/kf start the firmware stub, external is "
+        "a board already on the bus (default: each test's own; ini: hil_controller)")
+    group.addoption(
+        "--hil-fast", dest="hil_fast", action="store_true", default=False,
+        help="simulated time in lock-step with the controller (the default; ini: hil_clock)")
+    group.addoption(
+        "--hil-realtime", dest="hil_realtime", action="store_true", default=False,
+        help="wall-clock real time, as a real board needs (ini: hil_clock = realtime)")
+    group.addoption(
+        "--hil-seed", dest="hil_seed", type=parse_seed, default=None, metavar="N",
+        help="noise seed of the session; a test's seed=k runs seed N+k (default 0; ini: hil_seed)")
+    group.addoption(
+        "--hil-out", dest="hil_out", type=Path, default=None, metavar="DIR",
+        help="keep each test's report.json, trace.csv and bus log under DIR/<test id>/ "
+        "(default: the test's tmp_path; ini: hil_out)")
+    group.addoption(
+        "--hil-dashboard", dest="hil_dashboard", action="store_true", default=None,
+        help="show the live dashboard while a run goes (not under xdist; ini: hil_dashboard)")
+
+    parser.addini("hil_bus", "vbs-hil: bench bus spec (see --hil-bus)", default="")
+    parser.addini("hil_controller", "vbs-hil: controller under test (see --hil-controller)",
+                  default="")
+    parser.addini("hil_clock", "vbs-hil: fast or realtime (see --hil-fast/--hil-realtime)",
+                  default="fast")
+    parser.addini("hil_seed", "vbs-hil: the session's noise seed (see --hil-seed)", default="0")
+    parser.addini("hil_out", "vbs-hil: artefact folder, relative to the ini file (see --hil-out)",
+                  default="")
+    parser.addini("hil_dashboard", "vbs-hil: show the live dashboard (see --hil-dashboard)",
+                  type="bool", default=False)
+
+
+def resolve_options(config: pytest.Config) -> HilOptions:
+    """The session's options; raises :class:`pytest.UsageError` for a bad value."""
+
+    def ini(name: str) -> str:
+        return str(config.getini(name) or "").strip()
+
+    bus = config.getoption("hil_bus")
+    if bus is None and ini("hil_bus"):
+        bus = parse_bus(ini("hil_bus"))
+    controller = config.getoption("hil_controller")
+    if controller is None and ini("hil_controller"):
+        controller = parse_controller(ini("hil_controller"))
+    fast, realtime = config.getoption("hil_fast"), config.getoption("hil_realtime")
+    if fast and realtime:
+        raise pytest.UsageError("--hil-fast and --hil-realtime exclude each other: choose one")
+    clock = "fast" if fast else "realtime" if realtime else parse_clock(ini("hil_clock") or "fast")
+    seed = config.getoption("hil_seed")
+    if seed is None:
+        seed = parse_seed(ini("hil_seed") or "0")
+    out = config.getoption("hil_out")
+    if out is None and ini("hil_out"):
+        base = config.inipath.parent if config.inipath else config.rootpath
+        out = base / ini("hil_out")
+    if out is not None:
+        out = Path(out).absolute()
+        if out.exists() and not out.is_dir():
+            raise pytest.UsageError(f"--hil-out / hil_out: {out} exists and is not a folder")
+    dashboard = config.getoption("hil_dashboard")
+    if dashboard is None:
+        dashboard = bool(config.getini("hil_dashboard"))
+    return HilOptions(bus=bus, controller=controller, clock=clock, seed=seed, out=out,
+                      dashboard=dashboard)
