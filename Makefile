@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean test-vcan
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,6 +20,10 @@ lint: $(STAMP)
 
 test: lint
 	$(BIN)/pytest -q
+
+# Real SocketCAN tests (tests/vcan) on vcan0 in a guest kernel under qemu; see docs/testing.md.
+test-vcan: $(STAMP)
+	bash ci/vcan-stage.sh
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py
