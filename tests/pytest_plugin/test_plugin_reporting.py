@@ -1,0 +1,123 @@
+"""What a user reads: the failure message, the terminal summary, the JUnit XML, the artefacts.
+
+The brief of the plugin: a user writes the documented example in a new file, runs it, and reads
+from the failure message alone which limit their controller broke.
+"""
+
+from __future__ import annotations
+
+import json
+
+from conftest import check_property, failing_docs_example, junit_properties, run
+
+pytest_plugins = ["pytester"]
+
+
+def test_the_docs_example_failing_names_the_check_its_value_limit_and_time(pytester):
+    pytester.makepyfile(test_new_file=failing_docs_example())
+    result = run(pytester, "--junitxml=junit.xml", "--hil-out=hil-out")
+    result.assert_outcomes(failed=1)
+    # The assertion message: the run, then each failed check with value, unit, limit and when.
+    result.stdout.fnmatch_lines([
+        "E * hil run paper-step (controller ma, deadband ±1.25 lbf, seed 0, fast clock, bus "
+        "virtual:*): verdict fail",
+        "E * stability.limit_cycle_segments = * count (limit <= 0): FAIL at t = * s; hold at "
+        "* oscillates: *",
+        "E * valves.max_opens_per_min = * 1/min (limit <= 10): FAIL at t = * s; * valve "
+        "openings in the busiest 60 s window",
+        "E * files: *hil-out/test_new_file.py/test_kalman_holds_the_tightest_band/"
+        "paper-step-ma-1.25lbf-seed0",
+    ])
+    # The terminal summary lists the failed test's failed checks again, at the end.
+    result.stdout.fnmatch_lines([
+        "*= hil checks of failed tests =*",
+        "test_new_file.py::test_kalman_holds_the_tightest_band",
+        "  hil run paper-step (controller ma, *): verdict fail, * of * checks failed",
+        "    stability.limit_cycle_segments = * count (limit <= 0): FAIL at t = *",
+        "    files: *paper-step-ma-1.25lbf-seed0",
+        "*short test summary info*",
+    ])
+    # Every check is a JUnit property: name, value, limit, unit, outcome (and when, and why).
+    cases = junit_properties(pytester.path / "junit.xml")
+    props = cases["test_kalman_holds_the_tightest_band"]
+    cycle = check_property(props, "stability.limit_cycle_segments")
+    assert cycle["name"] == "stability.limit_cycle_segments"
+    assert cycle["outcome"] == "fail" and cycle["limit"] == "<= 0" and cycle["unit"] == "count"
+    assert cycle["value"] >= 2 and cycle["at_s"] is not None
+    assert check_property(props, "valves.interlock_violations")["outcome"] == "pass"
+    described = json.loads(props["hil:run"])
+    assert described["verdict"] == "fail"
+    # The run's files are in the test's own folder under --hil-out.
+    folder = pytester.path / described["out_dir"]
+    assert {"report.json", "trace.csv", "bus.blf"} <= {p.name for p in folder.iterdir()}
+    report = json.loads((folder / "report.json").read_text())
+    assert report["verdict"] == "fail" and report["controller"]["kind"] == "ma"
+
+
+def test_an_overridden_limit_fails_with_its_own_bound_and_replaces_the_property(pytester):
+    pytester.makepyfile("""
+        def test_tighter(hil_run):
+            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=120)
+            assert result.passed
+            assert result.check("valves.max_opens_per_min", at_most=0.5)
+    """)
+    result = run(pytester, "--junitxml=junit.xml")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines([
+        "E * assert valves.max_opens_per_min = * 1/min (limit <= 0.5): FAIL at t = * s; *",
+        "    valves.max_opens_per_min = * 1/min (limit <= 0.5): FAIL at t = *",
+    ])
+    props = junit_properties(pytester.path / "junit.xml")["test_tighter"]
+    opens = check_property(props, "valves.max_opens_per_min")
+    assert opens["limit"] == "<= 0.5" and opens["outcome"] == "fail"
+    assert json.loads(props["hil:run"])["verdict"] == "pass"  # by the run's own limits
+
+
+def test_own_measurements_and_a_second_run_are_reported_too(pytester):
+    pytester.makepyfile("""
+        def test_two(hil_run, hil_measure):
+            a = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60)
+            b = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60, seed=1)
+            assert a.out_dir != b.out_dir and b.label.endswith("seed1")
+            assert hil_measure("filter.lag_s", 0.95, "s", at_most=0.3, at_s=52.5,
+                               detail="moving average on the steps")
+    """)
+    result = run(pytester, "--junitxml=junit.xml")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines([
+        "E * assert filter.lag_s = 0.95 s (limit <= 0.3): FAIL at t = 52.5 s; moving average "
+        "on the steps"])
+    props = junit_properties(pytester.path / "junit.xml")["test_two"]
+    assert check_property(props, "filter.lag_s")["outcome"] == "fail"
+    assert json.loads(props["hil[2]:run"])["run"] == "paper-step-kf-5lbf-seed1"
+    assert check_property(props, "timing.missed_replies", run=2)["outcome"] == "pass"
+
+
+def test_a_conftest_adjusts_the_limits_through_the_hook(pytester):
+    pytester.makeconftest("""
+        def pytest_hil_limits(item, scenario, controller, deadband_lbf):
+            assert scenario == "paper-step" and deadband_lbf == 5.0
+            return {"valves.max_opens_per_min": 0.5, "gas.waste_ratio": 50.0}
+    """)
+    pytester.makepyfile("""
+        def test_bench_limits(hil_run):
+            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60)
+            assert str(result.check("gas.waste_ratio").limit) == "<= 50"
+            mine = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60,
+                           limits={"valves.max_opens_per_min": 10})
+            assert mine.passed, mine.summary()  # the test's own limits win over the hook's
+            assert result.passed, result.summary()
+    """)
+    result = run(pytester)
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines(["E * valves.max_opens_per_min = * (limit <= 0.5): FAIL*"])
+
+
+def test_the_dashboard_shows_progress(pytester):
+    pytester.makepyfile("""
+        def test_watch(hil_run):
+            assert hil_run("paper-step", controller="kf", deadband_lbf=5.0).passed
+    """)
+    result = run(pytester, "--hil-dashboard")
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(["t= *s  setpoint *  true *  estimate * lbf*"])
