@@ -164,12 +164,17 @@ def _dashboard(config: pytest.Config, session: HilSession) -> Iterator[Callable 
     capture = config.pluginmanager.getplugin("capturemanager")
     with capture.global_and_fixture_disabled() if capture else contextlib.nullcontext():
         console = Console()
-        try:
-            from hil.dashboard import Dashboard  # type: ignore[import-not-found]
-
-            view = Dashboard(console) if console.is_terminal else None
-        except ImportError:
-            view = None
+        view = None
+        if console.is_terminal:
+            try:
+                from hil.dashboard import Dashboard  # type: ignore[import-not-found]
+            except ImportError:
+                Dashboard = None  # noqa: N806
+            if Dashboard is not None:
+                try:  # no key reading: pytest owns standard input
+                    view = Dashboard(console, keys=False)
+                except TypeError:
+                    view = Dashboard(console)
         if view is None:
             from hil.cli.run import ProgressLines
 

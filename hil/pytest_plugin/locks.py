@@ -3,13 +3,15 @@
 Runs on the in-process virtual bus need no lock (each has its own channel), nor does
 ``slcan-pty`` (each run gets its own pseudo-terminal). Everything else (a real adapter, vcan,
 a multicast group) is one medium that xdist workers would otherwise talk into at once: the lock
-file ``<tmp>/vbs-hil-<interface>-<channel>.lock`` serialises them across processes. The kernel
-drops the lock when the holder exits, so a crashed worker never leaves a stale lock behind.
+file ``/tmp/vbs-hil-<interface>-<channel>.lock`` serialises them across processes (and users:
+the folder is the machine's ``/tmp``, not a per-user ``$TMPDIR``). The kernel drops the lock when
+the holder exits, so a crashed worker never leaves a stale lock behind. Where there is no
+``fcntl`` (Windows) nothing is locked.
 """
 
 from __future__ import annotations
 
-import fcntl
+import contextlib
 import os
 import re
 import tempfile
@@ -19,6 +21,11 @@ from types import TracebackType
 
 from hil.bus import parse_bus_spec
 from hil.runner.controller import SLCAN_PTY
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX
+    fcntl = None  # type: ignore[assignment]
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
@@ -34,7 +41,9 @@ def lock_path(spec: str, directory: str | Path | None = None) -> Path:
     """The lock file of the interface and channel of ``spec`` (the bit rate does not count)."""
     parsed = parse_bus_spec(spec)
     name = f"vbs-hil-{parsed.interface}-{parsed.channel or 'default'}"
-    return Path(directory or tempfile.gettempdir()) / (_UNSAFE.sub("_", name).strip("_") + ".lock")
+    if directory is None:
+        directory = "/tmp" if os.path.isdir("/tmp") else tempfile.gettempdir()
+    return Path(directory) / (_UNSAFE.sub("_", name).strip("_") + ".lock")
 
 
 class InterfaceLock:
@@ -52,21 +61,29 @@ class InterfaceLock:
         self._fd: int | None = None
 
     def acquire(self) -> InterfaceLock:
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        if fcntl is None:
+            return self
+        try:
+            fd, writable = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666), True
+        except PermissionError:  # another user's lock file: a read-only descriptor locks too
+            fd, writable = os.open(self.path, os.O_RDONLY), False
         start = time.perf_counter()
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             fcntl.flock(fd, fcntl.LOCK_EX)  # another test holds the interface: wait our turn
         self.waited_s = time.perf_counter() - start
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()} {os.environ.get('PYTEST_XDIST_WORKER', '')}\n".encode())
+        if writable:  # who holds it, for whoever wonders why they wait
+            with contextlib.suppress(OSError):
+                os.fchmod(fd, 0o666)  # the next user may lock it too, whatever our umask
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()} {os.environ.get('PYTEST_XDIST_WORKER', '')}\n".encode())
         self._fd = fd
         return self
 
     def release(self) -> None:
         fd, self._fd = self._fd, None
-        if fd is not None:
+        if fd is not None and fcntl is not None:
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
 

@@ -34,11 +34,17 @@ def test_tests_on_a_shared_interface_take_turns(pytester):
     pytester.makeconftest("""
         import time
 
+        import pytest
+
+        ARRIVED = pytest.StashKey[float]()
+
         def pytest_runtest_setup(item):
-            item.arrived = time.time()  # before the fixtures: before waiting for the lock
+            item.stash[ARRIVED] = time.time()  # before the fixtures: before the lock
     """)
     pytester.makepyfile("""
         import json, os, time
+
+        from conftest import ARRIVED
 
         def test_hold_the_interface(hil_bus, request):
             start = time.time()
@@ -46,7 +52,7 @@ def test_tests_on_a_shared_interface_take_turns(pytester):
             end = time.time()
             name = os.environ["PYTEST_XDIST_WORKER"]
             with open(f"{name}.json", "w") as f:
-                json.dump({"arrived": request.node.arrived, "start": start, "end": end}, f)
+                json.dump({"arrived": request.node.stash[ARRIVED], "start": start, "end": end}, f)
     """)
     result = pytester.runpytest(*QUIET, "-n", "2", "--dist", "each",
                                 "--hil-bus", "serial:loop://")

@@ -1,0 +1,64 @@
+"""``hil_link`` and ``hil_bus``: the controller on the bus, paced by the session's clock."""
+
+from __future__ import annotations
+
+from conftest import run
+
+pytest_plugins = ["pytester"]
+
+PLAY = """
+import time
+
+from hil.protocol import LoadCell, Setpoint, SetpointMode
+
+
+def frames(codec, seconds):
+    out = []
+    for k in range(round(seconds * 10)):
+        for frame in ([Setpoint(30.0, 5.0, SetpointMode.REGULATE, k)] if k % 10 == 0 else []) + [
+                LoadCell(40.0, k & 0xFF)]:
+            msg = codec.encode(frame)
+            msg.timestamp = 100.0 + k / 10  # a log's clock: the first frame is t = 0
+            out.append(msg)
+    return out
+
+
+def test_play(hil_link, hil_options):
+    with hil_link("kf", deadband_lbf=5.0) as link:
+        start = time.perf_counter()
+        playback = link.play(frames(link.codec, 1.5))
+        wall = time.perf_counter() - start
+    assert playback.frames == 15 and playback.missed == 0
+    assert playback.t_s[0] == 0.0 and abs(playback.t_s[-1] - 1.4) < 1e-9
+    assert playback.fill[0] and not playback.vent.any()  # 40 lbf is above 30 ± 5: fill
+    print(f"WALL {wall:.2f} {hil_options.clock}")
+"""
+
+
+def test_fast_playback_is_lock_step_and_realtime_follows_the_timestamps(pytester):
+    pytester.makepyfile(test_play=PLAY)
+    fast = run(pytester, "-s")
+    fast.assert_outcomes(passed=1)
+    realtime = run(pytester, "-s", "--hil-realtime")
+    realtime.assert_outcomes(passed=1)
+    wall = {}
+    for result in (fast, realtime):
+        line = next(line for line in result.stdout.lines if "WALL" in line)
+        seconds, clock = line.split("WALL ", 1)[1].split()
+        wall[clock] = float(seconds)
+    assert wall["fast"] < 0.5
+    assert 1.3 <= wall["realtime"] < 2.5  # 1.4 s of frames, paced by python-can's MessageSync
+
+
+def test_each_test_gets_a_virtual_channel_of_its_own(pytester):
+    pytester.makepyfile("""
+        import pytest
+
+        CHANNELS = set()
+
+        @pytest.mark.parametrize("n", range(3))
+        def test_bus(hil_bus, n):
+            CHANNELS.add(hil_bus.channel_info)
+            assert len(CHANNELS) == n + 1
+    """)
+    run(pytester).assert_outcomes(passed=3)
