@@ -1,5 +1,5 @@
-"""The plugin's pytest hooks: markers and skips, the report header, JUnit properties, the
-failure section and the terminal summary of failed tests' checks."""
+"""The plugin's pytest hooks: markers and skips, the report header, JUnit properties and the
+terminal summary of failed tests' checks."""
 
 from __future__ import annotations
 

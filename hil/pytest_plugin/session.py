@@ -1,8 +1,8 @@
 """The plugin's state for one pytest session, kept in ``config.stash[HIL_SESSION]``.
 
 It holds the resolved options, answers which bench features this session has (for the markers,
-probed lazily and once), picks each run's bus and controller, and collects the checks of failed
-tests for the terminal summary.
+probed lazily and once), picks each run's bus and controller, holds the interface locks and
+keeps the gap an external controller's watchdog needs between runs.
 """
 
 from __future__ import annotations
@@ -176,7 +176,9 @@ class HilSession:
         if self.options.external and self.options.bus is None and not python_can_configured():
             return ("no bench: --hil-controller external needs the bus the board is on: "
                     "--hil-bus SPEC (e.g. socketcan:can0) or python-can's configuration")
-        if self.options.external and is_virtual(self.options.bus):
+        if self.options.external and self.options.bus is not None and is_virtual(
+            self.options.bus
+        ):
             return ("no bench: an external controller cannot be on the in-process virtual bus; "
                     "name its bus with --hil-bus SPEC")
         return None
