@@ -268,6 +268,9 @@ class ControllerLogic:
         out.append(self._status(now))
         echo, estimate = self._last_accepted_counter, self.estimator.estimate
         out.append(self._valve_cmd(False, False, ValveMode.WATCHDOG, echo, estimate))
+        # Frames that come back after a silence start a new mission: the estimate of the old one
+        # (the force at its end, a half-full moving-average window) would only mislead it.
+        self.estimator.reset()
 
     def _valve_cmd(
         self, fill: bool, vent: bool, mode: ValveMode, echo: int, estimate: float

@@ -7,6 +7,7 @@ import sys
 import time
 
 import can
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from stub_helpers import CODEC, BenchSide
@@ -370,3 +371,20 @@ def test_a_bus_that_keeps_failing_stops_the_node_with_a_clear_error(channel):
         assert "receive errors in a row" in str(error)
     else:
         raise AssertionError("run() returned on a dead bus")
+
+
+@pytest.mark.parametrize("controller", ["ma", "kf"])
+def test_a_watchdog_trip_starts_a_new_mission(bench_and_node, controller):
+    bench, _ = bench_and_node(controller=controller, setpoint_lbf=15.0, deadband_lbf=5.0)
+    for _ in range(30):
+        reply, _ = bench.step(15.0)
+    assert reply.estimate_lbf == pytest.approx(15.0, abs=0.01)
+    time.sleep(0.7)  # the watchdog trips
+    tripped = [f for f in bench.frames(0.1) if isinstance(f, ValveCmd)]
+    assert [f.mode for f in tripped] == [ValveMode.WATCHDOG]
+    assert tripped[0].estimate_lbf == pytest.approx(15.0, abs=0.01)  # the old mission's
+    bench.counter = 0  # a new run starts its counter again
+    reply, _ = bench.step(45.0)
+    # The first sample of the new mission is its estimate, not a blend with the old 15 lbf.
+    assert reply.estimate_lbf == pytest.approx(45.0, abs=0.01)
+    assert reply.fill and not reply.vent
