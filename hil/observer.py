@@ -1,0 +1,285 @@
+"""What a bystander on the bus can know: a :class:`RunRecord` built from the frames alone.
+
+:class:`BusObserver` is a python-can ``Listener``. Fed a live bus (``hil watch``) or a recorded
+bus log (``hil check LOG``), it pairs every LoadCell with the ValveCmd echoing its counter, as the
+bench does, and keeps the setpoint from Setpoint frames and the heartbeats from ControllerStatus.
+The bus carries the *measured* force and the controller's *estimate*, never the plant's true force
+or its air: the checks that need those (:data:`NEEDS_PLANT`) cannot be judged from the bus, and
+:func:`hil.recorded.judge_record` says so instead of guessing.
+
+The LoadCell sender's lateness against the 100 ms grid stands in for the bench's own schedule
+error: if the frames came late, the controller is not to blame (the verdict is inconclusive).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from pathlib import Path
+
+import can
+
+from hil.checks.builder import RecordBuilder
+from hil.checks.record import RunRecord
+from hil.errors import ConfigError
+from hil.protocol import (
+    Codec,
+    ControllerStatus,
+    FrameError,
+    LoadCell,
+    Setpoint,
+    ValveCmd,
+    ValveMode,
+    load_codec,
+)
+from hil.runner.loop import Snapshot
+
+#: Checks that need what only the bench knows (name prefix or name → why).
+_ONLY_THE_BENCH = "which is not on the bus (only the bench knows it)"
+NEEDS_PLANT: dict[str, str] = {
+    "stability.": f"needs the true plant force, {_ONLY_THE_BENCH}",
+    "gas.": f"needs the cylinder's air, {_ONLY_THE_BENCH}",
+    "plant.off_bottom_s": f"needs the plant state, {_ONLY_THE_BENCH}",
+}
+
+#: Consecutive LoadCell frames without a ValveCmd after which the controller counts as stopped
+#: (the closed loop's rule).
+DEAD_AFTER_MISSED = 10
+
+
+def needs_plant(name: str) -> str | None:
+    """Why check ``name`` cannot be judged from the bus alone, or None if it can."""
+    for prefix, why in NEEDS_PLANT.items():
+        if name == prefix or (prefix.endswith(".") and name.startswith(prefix)):
+            return why
+    return None
+
+
+class BusObserver(can.Listener):
+    """Builds a record of a closed loop that someone else drives, from the frames seen.
+
+    Args:
+        codec: the DBC codec (default: the bench's).
+        clock: ``"arrival"`` stamps each frame with its arrival time (a live bus, whose
+            timestamps may come from another machine's clock); ``"log"`` uses the frames' own
+            timestamps (a recorded bus log).
+        description: what is being observed, for the dashboard's title.
+
+    The attributes the dashboard reads are those of :class:`hil.runner.loop.ClosedLoop`:
+    :meth:`snapshot` and ``builder`` (rows in the order of ``COLUMNS``, valve events, heartbeats).
+    """
+
+    #: The dashboard shows "no true force" for a source without one.
+    has_true_force = False
+
+    def __init__(
+        self, codec: Codec | None = None, *, clock: str = "arrival", description: str = "bus"
+    ):
+        if clock not in ("arrival", "log"):
+            raise ConfigError(f"got {clock!r}; expected 'arrival' or 'log'", field="clock")
+        self.codec = codec or load_codec()
+        self.clock = clock
+        self.description = description
+        self.period_s = self.codec.cycle_time_s(LoadCell) or 0.1
+        self.limits: dict[str, float] = {}
+        self.builder = RecordBuilder("bus", self.period_s, math.nan, math.nan)
+        self.rejected: Counter = Counter()
+        self.bench_frames = 0  # LoadCell and Setpoint: the bench's (or mission's) side
+        self.controller_frames = 0  # ValveCmd and ControllerStatus
+        self.frames = 0
+        self.before_setpoint = 0  # LoadCell frames before the first Setpoint: not judged
+        self.late_replies = 0
+        self.controller_rejected: dict[str, int] = {}
+        self._ids = {self.codec.frame_id(t): t for t in (Setpoint, LoadCell, ValveCmd,
+                                                         ControllerStatus)}
+        self._t0: float | None = None
+        self._t_last = 0.0
+        self._setpoint: tuple[float, float] | None = None
+        self._pending: tuple[int, list] | None = None  # (counter, row)
+        self._expired: dict[int, None] = {}
+        self._valves = (False, False)
+        self._fill_opens = self._vent_opens = 0
+        self._consecutive_missed = 0
+        self._missed_total = 0
+        self._dead = False
+        self._last_row: tuple | None = None
+        self._last_status: ControllerStatus | None = None
+        self._grid: tuple[int, float, float] | None = None  # (samples counted, first t, best)
+        self._last_counter: int | None = None
+
+    # -- feeding -------------------------------------------------------------------------------
+
+    def on_message_received(self, msg: can.Message) -> None:
+        """One frame seen on the bus (python-can ``Listener``)."""
+        now = time.perf_counter() if self.clock == "arrival" else float(msg.timestamp)
+        if self._t0 is None:
+            self._t0 = now
+        self.feed(msg, now - self._t0)
+
+    def feed(self, msg: can.Message, t_s: float) -> None:
+        """One frame, seen at ``t_s`` seconds into the observation."""
+        self.frames += 1
+        self._t_last = max(self._t_last, t_s)
+        if msg.is_error_frame:
+            self.rejected["error_frame"] += 1
+            return
+        frame_type = self._ids.get(msg.arbitration_id)
+        if frame_type is None or msg.is_extended_id or msg.is_remote_frame:
+            self.rejected["unknown_id"] += 1
+            return
+        try:
+            frame = self.codec.decode(msg)
+        except FrameError as error:
+            self.rejected[error.kind] += 1
+            return
+        if isinstance(frame, LoadCell):
+            self.bench_frames += 1
+            self._on_loadcell(frame, t_s)
+        elif isinstance(frame, Setpoint):
+            self.bench_frames += 1
+            self._setpoint = (frame.setpoint_lbf, frame.deadband_lbf)
+        elif isinstance(frame, ValveCmd):
+            self.controller_frames += 1
+            self._on_valvecmd(frame, t_s)
+        else:
+            self.controller_frames += 1
+            self.builder.heartbeats.append(t_s)
+            self._last_status = frame
+            self.controller_rejected = {
+                "crc": frame.rejected_crc, "length": frame.rejected_length,
+                "counter": frame.rejected_counter, "unknown": frame.rejected_unknown,
+                "range": frame.rejected_range,
+            }
+
+    def feed_log(self, path: str | Path) -> BusObserver:
+        """Every frame of a bus log (any format python-can reads), in file order."""
+        with can.LogReader(str(path)) as reader:
+            for msg in reader:
+                self.on_message_received(msg)
+        self.finish()
+        return self
+
+    def finish(self) -> None:
+        """The last LoadCell's reply can no longer come: finish its row."""
+        self._expire()
+
+    # -- the pairing -----------------------------------------------------------------------------
+
+    def _schedule_error(self, counter: int, t_s: float) -> float:
+        """How late this LoadCell came against the best grid seen so far (the sender's lateness)."""
+        if self._grid is None or self._last_counter is None:
+            self._grid = (0, t_s, 0.0)
+            self._last_counter = counter
+            return 0.0
+        steps = (counter - self._last_counter) & 0xFF or 256
+        self._last_counter = counter
+        count, first, best = self._grid
+        count += steps
+        offset = t_s - first - count * self.period_s
+        best = min(best, offset)
+        self._grid = (count, first, best)
+        return offset - best
+
+    def _on_loadcell(self, frame: LoadCell, t_s: float) -> None:
+        self._expire()
+        sched = self._schedule_error(frame.counter, t_s)
+        if self._setpoint is None:
+            self.before_setpoint += 1
+            return
+        sp, db = self._setpoint
+        nan = math.nan
+        row = [t_s, sp, db, nan, frame.force_lbf, nan, self._valves[0], self._valves[1], False,
+               nan, nan, nan, nan, sched]
+        self._pending = (frame.counter, row)
+
+    def _on_valvecmd(self, frame: ValveCmd, t_s: float) -> None:
+        fill, vent = frame.fill, frame.vent
+        if (fill, vent) != self._valves or not self.builder.valve_events:
+            if fill and not self._valves[0]:
+                self._fill_opens += 1
+            if vent and not self._valves[1]:
+                self._vent_opens += 1
+            self._valves = (fill, vent)
+            self.builder.valve_events.append((t_s, fill, vent))
+        pending = self._pending
+        if pending is None or pending[0] != frame.echo_counter:
+            if frame.echo_counter in self._expired:
+                self.late_replies += 1
+            elif frame.mode is not ValveMode.WATCHDOG:
+                self.builder.counter_mismatches += 1
+            return
+        self._pending = None
+        row = pending[1]
+        row[5], row[6], row[7] = frame.estimate_lbf, fill, vent
+        row[12] = t_s - row[0]
+        self._consecutive_missed = 0
+        self._finish(row)
+
+    def _expire(self) -> None:
+        pending = self._pending
+        if pending is None:
+            return
+        self._pending = None
+        counter, row = pending
+        self._expired[counter] = None
+        if len(self._expired) > 16:
+            del self._expired[next(iter(self._expired))]
+        self._consecutive_missed += 1
+        self._missed_total += 1
+        self._finish(row)
+        if not self._dead and self._consecutive_missed >= DEAD_AFTER_MISSED:
+            self._dead = True
+            self.builder.controller_failures.append((row[0], (
+                f"stopped answering: no ValveCmd for {self._consecutive_missed} consecutive "
+                "LoadCell frames (seen on the bus)")))
+
+    def _finish(self, row: list) -> None:
+        finished = tuple(row)
+        self._last_row = finished
+        self.builder.add_row(finished)
+
+    # -- reading -------------------------------------------------------------------------------
+
+    def record(self) -> RunRecord:
+        """The record so far (rows of LoadCell frames with a Setpoint known)."""
+        return self.builder.build(None)
+
+    def elapsed_s(self) -> float:
+        """Seconds since the first frame."""
+        if self._t0 is None:
+            return 0.0
+        if self.clock == "arrival":
+            return time.perf_counter() - self._t0
+        return self._t_last
+
+    def snapshot(self) -> Snapshot:
+        """The latest state seen on the bus (the dashboard's view; no true force, no air)."""
+        row = self._last_row
+        status = self._last_status
+        common = dict(
+            duration_s=0.0,
+            fill=self._valves[0], vent=self._valves[1],
+            fill_opens=self._fill_opens, vent_opens=self._vent_opens,
+            cylinder_fraction=math.nan, air_used_g=math.nan,
+            missed_replies=self._missed_total,
+            frames_sent=self.bench_frames, frames_received=self.controller_frames,
+            rejected=dict(self.rejected),
+            controller_state=status.state.name if status else "?",
+        )
+        if row is None:
+            return Snapshot(t_s=self.elapsed_s(), **common)
+        return Snapshot(
+            t_s=self.elapsed_s(),
+            setpoint_lbf=row[1], deadband_lbf=row[2],
+            force_true_lbf=math.nan, force_measured_lbf=row[4], estimate_lbf=row[5],
+            off_bottom=False,
+            latency_ms=row[12] * 1e3, schedule_error_us=row[13] * 1e6,
+            **common,
+        )
+
+
+def observe_log(path: str | Path, codec: Codec | None = None) -> BusObserver:
+    """A :class:`BusObserver` fed with every frame of the bus log at ``path``."""
+    observer = BusObserver(codec, clock="log", description=str(path))
+    return observer.feed_log(path)
