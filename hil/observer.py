@@ -7,8 +7,11 @@ The bus carries the *measured* force and the controller's *estimate*, never the 
 or its air: the checks that need those (:data:`NEEDS_PLANT`) cannot be judged from the bus, and
 :func:`hil.recorded.judge_record` says so instead of guessing.
 
-The LoadCell sender's lateness against the 100 ms grid stands in for the bench's own schedule
-error: if the frames came late, the controller is not to blame (the verdict is inconclusive).
+The LoadCell sender's jitter (each interval against the DBC's 100 ms period) stands in for the
+bench's own schedule error: if the frames came late, the controller is not to blame (the verdict is
+inconclusive). On a live bus the frames' own timestamps are used when they are the receiving
+kernel's (SocketCAN, udp_multicast: the current wall clock), so this process's own scheduling
+does not count against the sender; otherwise the time each frame reached this process.
 """
 
 from __future__ import annotations
@@ -61,9 +64,10 @@ class BusObserver(can.Listener):
 
     Args:
         codec: the DBC codec (default: the bench's).
-        clock: ``"arrival"`` stamps each frame with its arrival time (a live bus, whose
-            timestamps may come from another machine's clock); ``"log"`` uses the frames' own
-            timestamps (a recorded bus log).
+        clock: ``"log"`` uses the frames' own timestamps (a recorded bus log); ``"arrival"``
+            the time each frame reached this process; ``"auto"`` (a live bus) the frames' own
+            timestamps if the first one is the current wall clock (the kernel's receive time),
+            else the arrival time.
         description: what is being observed, for the dashboard's title.
 
     The attributes the dashboard reads are those of :class:`hil.runner.loop.ClosedLoop`:
@@ -74,10 +78,11 @@ class BusObserver(can.Listener):
     has_true_force = False
 
     def __init__(
-        self, codec: Codec | None = None, *, clock: str = "arrival", description: str = "bus"
+        self, codec: Codec | None = None, *, clock: str = "auto", description: str = "bus"
     ):
-        if clock not in ("arrival", "log"):
-            raise ConfigError(f"got {clock!r}; expected 'arrival' or 'log'", field="clock")
+        if clock not in ("auto", "arrival", "log"):
+            raise ConfigError(f"got {clock!r}; expected 'auto', 'arrival' or 'log'",
+                              field="clock")
         self.codec = codec or load_codec()
         self.clock = clock
         self.description = description
@@ -105,13 +110,16 @@ class BusObserver(can.Listener):
         self._dead = False
         self._last_row: tuple | None = None
         self._last_status: ControllerStatus | None = None
-        self._grid: tuple[int, float, float] | None = None  # (samples counted, first t, best)
-        self._last_counter: int | None = None
+        self._last_loadcell: tuple[int, float] | None = None  # (counter, t)
 
     # -- feeding -------------------------------------------------------------------------------
 
     def on_message_received(self, msg: can.Message) -> None:
         """One frame seen on the bus (python-can ``Listener``)."""
+        if self.clock == "auto":
+            # Decided once, on the first frame: one clock for the whole observation.
+            wall = abs(float(msg.timestamp or 0.0) - time.time()) < 60.0
+            self.clock = "wall" if wall else "arrival"
         now = time.perf_counter() if self.clock == "arrival" else float(msg.timestamp)
         if self._t0 is None:
             self._t0 = now
@@ -167,19 +175,16 @@ class BusObserver(can.Listener):
     # -- the pairing -----------------------------------------------------------------------------
 
     def _schedule_error(self, counter: int, t_s: float) -> float:
-        """How late this LoadCell came against the best grid seen so far (the sender's lateness)."""
-        if self._grid is None or self._last_counter is None:
-            self._grid = (0, t_s, 0.0)
-            self._last_counter = counter
+        """How far this LoadCell's interval is from the period (times the counter's steps).
+
+        Intervals, not offsets from a grid: a sender whose clock runs 50 ppm fast is on time,
+        not 18 ms late after an hour."""
+        last = self._last_loadcell
+        self._last_loadcell = (counter, t_s)
+        if last is None:
             return 0.0
-        steps = (counter - self._last_counter) & 0xFF or 256
-        self._last_counter = counter
-        count, first, best = self._grid
-        count += steps
-        offset = t_s - first - count * self.period_s
-        best = min(best, offset)
-        self._grid = (count, first, best)
-        return offset - best
+        steps = (counter - last[0]) & 0xFF or 256
+        return abs(t_s - last[1] - steps * self.period_s)
 
     def _on_loadcell(self, frame: LoadCell, t_s: float) -> None:
         self._expire()
@@ -251,6 +256,8 @@ class BusObserver(can.Listener):
             return 0.0
         if self.clock == "arrival":
             return time.perf_counter() - self._t0
+        if self.clock == "wall":
+            return time.time() - self._t0
         return self._t_last
 
     def snapshot(self) -> Snapshot:

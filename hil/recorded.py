@@ -98,8 +98,8 @@ def judge_record(
             m = Measurement(m.name, math.nan, m.unit, m.limit, Outcome.INFO, None, why)
         elif m.name == "timing.bench_schedule_error_p99_us":
             m = Measurement(m.name, m.value, m.unit, m.limit, m.outcome, m.at_s,
-                            "LoadCell arrival against the 100 ms grid (the sender's own "
-                            "lateness, seen from the bus)")
+                            "LoadCell intervals against the 100 ms period (the sender's own "
+                            "schedule, seen from the bus)")
         out.append(m)
     return out
 
