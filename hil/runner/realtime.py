@@ -76,6 +76,29 @@ def restore_scheduling() -> None:
 
 
 @contextlib.contextmanager
+def one_core() -> Iterator[None]:
+    """Keep this thread, and the threads it starts meanwhile, on one core.
+
+    For the simulated clock with the controller on a thread: the bench and the controller take
+    turns, never run at once, and a hand-off between threads on two cores costs a cross-core
+    wake-up each way. On one core the same run is about twice as fast (``bench/bench_loop.py``).
+    The core is picked by process id, so a sweep's worker processes spread over the cores.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        yield
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) > 1:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, {cpus[os.getpid() % len(cpus)]})
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, cpus)
+
+
+@contextlib.contextmanager
 def short_gil_switch(interval_s: float = 0.00005) -> Iterator[None]:
     """Make other Python threads (the stub on the virtual bus, the dashboard) hand the GIL back
     within ``interval_s`` instead of the default 5 ms, so a deadline is not lost waiting for it."""

@@ -26,12 +26,13 @@ from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
-from hil.protocol import load_codec
+from hil.protocol import Codec, load_codec
 from hil.runner.controller import StubSettings, open_bench_bus
 from hil.runner.loop import ClosedLoop, LoopOptions, LoopResult
 from hil.runner.realtime import (
     configure_realtime,
     gc_paused,
+    one_core,
     restore_scheduling,
     short_gil_switch,
 )
@@ -157,6 +158,25 @@ def run_bench(
         options.controller if options.controller != "external" else "kf", deadband,
         options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s)
     limits = {**scenario.limit_overrides(), **options.limits}
+    # Simulated time: bench and stub thread on one core (entered before the stub thread starts,
+    # so that it inherits it).
+    with one_core() if options.fast else contextlib.nullcontext():
+        return _run(options, scenario, deadband, model, sensor, codec, settings, limits, stop,
+                    on_loop)
+
+
+def _run(
+    options: RunOptions,
+    scenario: Scenario,
+    deadband: float,
+    model: PlantModel,
+    sensor: LoadCell,
+    codec: Codec,
+    settings: StubSettings,
+    limits: dict[str, float],
+    stop: threading.Event | None,
+    on_loop: Callable[[ClosedLoop], None] | None,
+) -> RunResult:
     bus, controller, bus_used = open_bench_bus(options.bus, options.controller, settings, codec)
     recorder = Recorder(options.out_dir, options.bus_log) if options.out_dir else None
     scheduling: list[str] = []
