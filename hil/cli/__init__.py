@@ -13,7 +13,7 @@ EXIT_PASS, EXIT_FAIL, EXIT_INCONCLUSIVE, EXIT_USAGE = 0, 1, 2, 3
 
 
 def _subcommand_modules() -> list[str]:
-    return ["run", "sweep", "demo"]
+    return ["run", "sweep", "demo", "watch", "check", "replay", "report", "devices"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -177,5 +177,8 @@ def _run(args: argparse.Namespace) -> int:
         view.close()
     print_result(console, result)
     console.print(f"files: {out_dir}/report.json, trace.csv, {options.bus_log}", highlight=False)
+    from hil.report import report_after_run  # report.html with plots, if matplotlib is there
+
+    report_after_run(out_dir, console)
     return EXIT_CODES[result.verdict]
 

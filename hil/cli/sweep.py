@@ -30,6 +30,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("sweep", help="the paper's controller × deadband table")
     add_sweep_arguments(parser)
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the table as JSON")
+    parser.add_argument("--html", type=Path, metavar="FILE",
+                        help="also write an HTML report with the summary plot (needs matplotlib)")
     parser.set_defaults(func=_run)
 
 
@@ -94,5 +96,9 @@ def _run(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(sweep, indent=2, allow_nan=False) + "\n")
         console.print(f"written: {args.json}")
+    if getattr(args, "html", None):
+        from hil.report import write_sweep_report
+
+        console.print(f"report: {write_sweep_report(sweep, args.html)}")
     disagree = [r for r in sweep["rows"] if r["agrees_with_paper"] is False]
     return 1 if disagree else 0

@@ -1,0 +1,155 @@
+"""``hil check DIR_OR_LOG``: judge a recorded run again, from its files alone.
+
+A run folder (``trace.csv``, ``report.json``, the bus log) gives back every check with the values
+the run reported. A bus log alone gives what can be judged from the bus (timing, valves, the
+controller's estimate); the checks that need the true plant force or the cylinder's air are listed
+as not judged, with the reason.
+
+Exit codes as ``hil run``'s: 0 pass, 1 fail, 2 inconclusive (the bench missed its schedule, or
+the recorded run was cut short), 3 usage or file error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from hil.checks import Measurement, Outcome, Verdict, resolve_limits
+from hil.errors import ConfigError
+from hil.recorded import load, not_judged
+
+EXIT_CODES = {Verdict.PASS: 0, Verdict.FAIL: 1, Verdict.INCONCLUSIVE: 2, Verdict.ABORTED: 2}
+
+
+def parse_limit(text: str) -> tuple[str, float]:
+    """argparse type: ``NAME=BOUND``."""
+    name, eq, bound = text.partition("=")
+    try:
+        if not eq:
+            raise ValueError
+        return name.strip(), float(bound)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=BOUND like valves.max_opens_per_min=20, got {text!r}") from None
+
+
+def limits_from(pairs: list[tuple[str, float]] | None) -> dict[str, float]:
+    """``--limit`` options as a dict, checked against the known checks."""
+    limits = dict(pairs or [])
+    resolve_limits(limits)  # refuses names that are no check
+    return limits
+
+
+def add_limit_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--limit", type=parse_limit, action="append", metavar="NAME=BOUND",
+                        help="judge a check by another bound, e.g. valves.max_opens_per_min=20 "
+                        "(repeatable)")
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "check", help="judge a recorded run again from its files (run folder or bus log)",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("path", type=Path, metavar="DIR_OR_LOG",
+                        help="a run folder written by `hil run`, or a bus log python-can reads")
+    add_limit_argument(parser)
+    parser.add_argument("--json", type=Path, metavar="FILE",
+                        help="also write the checks and the verdict as JSON")
+    parser.set_defaults(func=_run)
+
+
+def checks_table(measurements: list[Measurement], *, show_estimate: bool = False) -> Table:
+    """The checks as ``hil run`` prints them; unjudged checks say so."""
+    table = Table("check", "value", "limit", "outcome", title="checks")
+    for m in measurements:
+        if m.name.startswith("estimate.") and not show_estimate:
+            continue
+        unjudged = m.outcome is Outcome.INFO and math.isnan(m.value) and m.limit is not None
+        value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
+        if unjudged:
+            outcome = "[dim]not judged[/]"
+        else:
+            style = {Outcome.PASS: "green", Outcome.FAIL: "bold red",
+                     Outcome.INFO: "dim"}[m.outcome]
+            outcome = f"[{style}]{m.outcome.value}[/]"
+        table.add_row(m.name, value, str(m.limit or ""), outcome)
+    return table
+
+
+def print_checks(console: Console, measurements: list[Measurement], verdict: Verdict,
+                 *, show_estimate: bool = False) -> None:
+    """The table, every failure with when and why, what was not judged, and the verdict."""
+    console.print(checks_table(measurements, show_estimate=show_estimate))
+    for m in measurements:
+        if m.outcome is Outcome.FAIL:
+            console.print(f"[red]FAIL[/] {m.summary()}", highlight=False)
+    missing = not_judged(measurements)
+    if missing:
+        reasons = sorted({m.detail for m in missing})
+        console.print(f"[yellow]not judged[/] ({len(missing)}): "
+                      + ", ".join(m.name for m in missing), highlight=False)
+        for reason in reasons:
+            console.print(f"  {reason}", highlight=False)
+    colour = {"pass": "green", "fail": "red"}.get(verdict.value, "yellow")
+    console.print(f"verdict: [bold {colour}]{verdict.value}[/]"
+                  + (" (of the checks that could be judged)" if missing else ""))
+
+
+def compare_with_report(measurements: list[Measurement], report: dict) -> list[str]:
+    """Where the checks judged now differ from the ones the run reported."""
+    mine = {m.name: m for m in measurements}
+    differences = []
+    for c in report.get("checks", []):
+        m = mine.get(c["name"])
+        if m is None:
+            differences.append(f"{c['name']}: in report.json, not judged now")
+            continue
+        now = m.value if math.isfinite(m.value) else None
+        then = c.get("value")
+        same_value = (now is None and then is None) or (
+            now is not None and then is not None
+            and math.isclose(now, then, rel_tol=1e-6, abs_tol=1e-6))
+        if not same_value or m.outcome.value != c.get("outcome"):
+            differences.append(f"{c['name']}: {then} {c.get('outcome')} in report.json, "
+                               f"{now} {m.outcome.value} now")
+    return differences
+
+
+def _run(args: argparse.Namespace) -> int:
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=120)
+    run = load(args.path)
+    if args.limit:
+        run.limits = {**run.limits, **limits_from(args.limit)}
+    measurements, outcome = run.judge()
+    what = ("run folder" if args.path.is_dir() else "bus log") + (
+        f", bus log {run.bus_log.name}" if run.bus_log and args.path.is_dir() else "")
+    console.print(f"hil check: [cyan]{args.path}[/] ({what}; {run.record.samples} samples, "
+                  f"{run.record.duration_s:.1f} s, {run.record.clock} clock)", highlight=False)
+    for note in run.notes:
+        console.print(f"[yellow]note[/]: {note}", highlight=False)
+    print_checks(console, measurements, outcome, show_estimate=not run.has_true_force)
+    if run.report and not args.limit:
+        differences = compare_with_report(measurements, run.report)
+        if differences:
+            console.print("[yellow]differs from the run's report.json[/]:", highlight=False)
+            for line in differences:
+                console.print(f"  {line}", highlight=False)
+        else:
+            console.print(f"same as the run's report.json: {len(run.report.get('checks', []))} "
+                          f"checks, verdict {run.report.get('verdict')}", highlight=False)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({
+            "source": str(args.path), "verdict": outcome.value,
+            "checks": [m.to_dict() for m in measurements], "notes": run.notes,
+        }, indent=2, allow_nan=False) + "\n")
+    if not measurements and not run.record.samples:
+        raise ConfigError("nothing to judge: no samples", source=str(args.path))
+    return EXIT_CODES[outcome]

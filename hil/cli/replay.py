@@ -1,0 +1,88 @@
+"""``hil replay LOG``: play a recorded bus log onto a bus.
+
+Any format python-can reads (.blf, .asc, .log, .csv, .trc, .mf4, .db). By default in real time,
+with the recorded spacing; ``--fast`` sends the frames back to back. ``--frames LoadCell,Setpoint``
+plays only the bench's side of a recorded run, so a controller on the bus answers a recorded load
+cell; watch it with ``hil watch`` on the same bus.
+
+Exit codes: 0 every frame sent, 1 some frames could not be sent, 3 usage or setup error,
+130 stopped with Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+from pathlib import Path
+
+from rich.console import Console
+
+from hil.bus import open_bus
+from hil.errors import ConfigError
+from hil.replay import frame_ids, replay
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text}")
+    return value
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "replay", help="play a recorded bus log onto a bus (real time or fast)",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("log", type=Path, metavar="LOG", help="the bus log to play")
+    parser.add_argument("--bus", metavar="SPEC",
+                        help="interface:channel[@bitrate], e.g. socketcan:vcan0, "
+                        "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2 "
+                        "(default: python-can's configuration)")
+    clock = parser.add_mutually_exclusive_group()
+    clock.add_argument("--realtime", dest="realtime", action="store_true", default=True,
+                       help="keep the recorded spacing (default)")
+    clock.add_argument("--fast", dest="realtime", action="store_false",
+                       help="send the frames back to back")
+    parser.add_argument("--frames", metavar="NAMES",
+                        help="only these messages: DBC names or IDs, comma-separated "
+                        "(e.g. LoadCell,Setpoint)")
+    parser.add_argument("--error-frames", action="store_true",
+                        help="also send the log's error frames")
+    parser.add_argument("--skip", type=_seconds, default=60.0, metavar="S",
+                        help="real time: shorten recorded silences longer than S (default 60)")
+    parser.add_argument("--gap", type=_seconds, default=0.0, metavar="S",
+                        help="fast: at least S between frames (default 0)")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    console = Console(stderr=False)
+    if not args.log.is_file():
+        raise ConfigError("no such file", source=str(args.log))
+    ids = frame_ids(args.frames.split(",")) if args.frames else None
+    if ids is not None and not ids:
+        raise ConfigError(f"got {args.frames!r}; expected DBC message names or IDs, e.g. "
+                          "LoadCell,Setpoint", field="--frames")
+    bus = open_bus(args.bus)
+    stop = threading.Event()
+    console.print(f"hil replay: [cyan]{args.log}[/] onto [cyan]{args.bus or 'python-can config'}"
+                  f"[/], {'real time' if args.realtime else 'fast'}"
+                  + (f", only {args.frames}" if args.frames else ""), highlight=False)
+    try:
+        stats = replay(args.log, bus, realtime=args.realtime, ids=ids,
+                       error_frames=args.error_frames, skip_s=args.skip, gap_s=args.gap,
+                       stop=stop)
+    finally:
+        bus.shutdown()
+    console.print(
+        f"{'stopped after' if stats.stopped else 'replayed'} {stats.sent} frames "
+        f"({stats.recorded_s:.1f} s recorded) in {stats.wall_s:.1f} s wall"
+        + (f"; {stats.skipped} left out" if stats.skipped else "")
+        + (f"; [red]{stats.failed} could not be sent[/]" if stats.failed else ""),
+        highlight=False)
+    if stats.stopped:
+        return 130
+    return 1 if stats.failed else 0

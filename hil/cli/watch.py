@@ -1,0 +1,122 @@
+"""``hil watch``: the dashboard for a bus someone else drives.
+
+Like ``cantools monitor``, but with the bench's checks: every frame is decoded with the DBC, each
+LoadCell paired with the ValveCmd that echoes its counter, the setpoint taken from Setpoint frames
+and the heartbeats from ControllerStatus. The bus carries the measured force and the controller's
+estimate, not the plant's true force or its air: the stability, gas and off-bottom checks are shown
+as not judged (a ``hil run`` judges them; its bench knows the plant).
+
+Ends with ``q``, Ctrl-C or ``--duration``, then prints the checks. Exit codes: 0 every judged check
+passed, 1 one failed, 2 inconclusive or nothing to judge, 3 usage or setup error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from pathlib import Path
+
+import can
+from rich.console import Console
+
+from hil.bus import open_bus
+from hil.checks import verdict
+from hil.cli.check import EXIT_CODES, add_limit_argument, limits_from, print_checks
+from hil.cli.run import positive_float
+from hil.observer import BusObserver
+from hil.recorded import judge_record
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "watch", help="live dashboard and checks for a bus someone else drives",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--bus", metavar="SPEC",
+                        help="interface:channel[@bitrate], e.g. socketcan:can0, "
+                        "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2 "
+                        "(default: python-can's configuration); `hil devices` lists them")
+    parser.add_argument("--duration", type=positive_float, metavar="S",
+                        help="stop after S seconds (default: until q or Ctrl-C)")
+    parser.add_argument("--log", type=Path, metavar="FILE",
+                        help="also record what is seen (the suffix picks python-can's writer); "
+                        "`hil check FILE` judges it again later")
+    add_limit_argument(parser)
+    parser.add_argument("--no-dashboard", dest="dashboard", action="store_false", default=True,
+                        help="plain lines every few seconds instead of the live dashboard")
+    parser.set_defaults(func=_run)
+
+
+class _Lines:
+    """Plain progress lines (a pipe, CI)."""
+
+    def __init__(self, console: Console, period_s: float = 5.0):
+        self.console = console
+        self.period_s = period_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def attach(self, observer: BusObserver) -> None:
+        self._thread = threading.Thread(target=self._main, args=(observer,), daemon=True)
+        self._thread.start()
+
+    def _main(self, observer: BusObserver) -> None:
+        while not self._stop.wait(self.period_s):
+            s = observer.snapshot()
+            self.console.print(
+                f"t={s.t_s:7.1f}s  frames {observer.frames}  setpoint {s.setpoint_lbf:6.2f}"
+                f"±{s.deadband_lbf:g}  measured {s.force_measured_lbf:6.2f}  estimate "
+                f"{s.estimate_lbf:6.2f} lbf  fill {s.fill_opens} vent {s.vent_opens} opens  "
+                f"missed {s.missed_replies}  controller {s.controller_state}", highlight=False)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(timeout=1)
+
+
+def _run(args: argparse.Namespace) -> int:
+    console = Console()
+    limits = limits_from(args.limit)
+    spec = args.bus or "python-can configuration"
+    bus = open_bus(args.bus)
+    observer = BusObserver(description=spec)
+    observer.limits = limits
+    listeners: list[can.Listener] = [observer]
+    logger = can.Logger(str(args.log)) if args.log else None
+    if logger is not None:
+        listeners.append(logger)
+    stop = threading.Event()
+    view = None
+    if args.dashboard and console.is_terminal:
+        from hil.dashboard import Dashboard
+
+        view = Dashboard(console, on_quit=stop.set)
+    else:
+        view = _Lines(console)
+        console.print(f"hil watch: {spec} (Ctrl-C stops)", highlight=False)
+    notifier = can.Notifier(bus, listeners, timeout=0.1)
+    deadline = time.monotonic() + args.duration if args.duration else None
+    try:
+        view.attach(observer)
+        while not stop.wait(0.1):
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        view.close()
+        notifier.stop()  # stops the listeners too: the log is complete
+        bus.shutdown()
+    observer.finish()
+    console.print(f"hil watch: {observer.frames} frames in {observer.elapsed_s():.1f} s on "
+                  f"{spec}" + (f", recorded in {args.log}" if args.log else ""), highlight=False)
+    if not observer.builder.rows:
+        console.print("[yellow]nothing to judge[/]: no LoadCell frame with a known setpoint was "
+                      "seen", highlight=False)
+        return 2
+    measurements = judge_record(observer.record(), limits, rejected=observer.rejected,
+                                has_true_force=False)
+    outcome = verdict(measurements)
+    print_checks(console, measurements, outcome, show_estimate=True)
+    return EXIT_CODES[outcome]
