@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from hil.checks.record import RunRecord
@@ -88,5 +86,3 @@ class RecordBuilder:
             controller_failures=list(self.controller_failures),
         )
 
-
-NAN = math.nan

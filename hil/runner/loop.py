@@ -105,6 +105,8 @@ class LoopResult:
     aborted: bool
     wall_s: float
     reaction_s: list[float]
+    late_replies: int = 0  # ValveCmds that came after the next LoadCell left (counted missed)
+    own_frames_seen: int = 0  # the bench's own frames looped back (udp_multicast does)
 
 
 class ClosedLoop:
@@ -265,6 +267,8 @@ class ClosedLoop:
             aborted=aborted,
             wall_s=time.perf_counter() - wall_start,
             reaction_s=self._reaction_s,
+            late_replies=self._late_replies,
+            own_frames_seen=self._own_frames_seen,
         )
 
     # -- plant ---------------------------------------------------------------------------------
