@@ -7,8 +7,9 @@ far, here on rich's refresh thread, not on the loop's. The rows already copied a
 columns, so each evaluation converts only the rows that are new.
 
 It shares the loop's interpreter, so every millisecond it draws is one the loop may wait for the
-GIL: the view is drawn as plain lines of :class:`rich.text.Text` (boxes included) rather than
-nested tables and panels, which rich would measure and lay out again on every frame.
+GIL: the view is drawn as lines of styled runs (boxes included) handed to rich as ready segments,
+not as nested tables and panels that rich would measure and lay out again on every frame (17 ms a
+frame that way, about 2 ms this way).
 
 The source is a :class:`hil.runner.loop.ClosedLoop` (``hil run``) or a
 :class:`hil.observer.BusObserver` (``hil watch``: a bus someone else drives, no true force).
@@ -31,8 +32,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from rich.console import Console, RenderableType
+from rich.console import Console, ConsoleOptions, RenderableType, RenderResult
 from rich.live import Live
+from rich.segment import Segment
+from rich.style import Style
 from rich.text import Text
 
 from hil.checks import DEFAULT_LIMITS, Measurement, Outcome, RunRecord
@@ -46,6 +49,123 @@ _BOOL_INDEX = [i for i, name in enumerate(COLUMNS) if name in BOOL_COLUMNS]
 _BAND = "on grey23"
 
 OUTCOME_STYLE = {Outcome.PASS: "green", Outcome.FAIL: "bold red", Outcome.INFO: "dim"}
+
+
+_STYLES: dict[str, Style | None] = {"": None}
+
+
+def _style(name: str) -> Style | None:
+    style = _STYLES.get(name, False)
+    if style is False:
+        style = _STYLES[name] = Style.parse(name)
+    return style
+
+
+class Line:
+    """One line of the view: runs of ``(text, style)``, every character one cell wide.
+
+    A much smaller thing than :class:`rich.text.Text`: no wrapping, no spans to merge, no
+    measuring. The view is made of these and handed to rich as ready segments (:class:`Frame`).
+    """
+
+    __slots__ = ("parts",)
+
+    def __init__(self, text: str = "", style: str = ""):
+        self.parts: list[tuple[str, str]] = [(text, style)] if text else []
+
+    @classmethod
+    def assemble(cls, *parts: Line | str | tuple[str, str]) -> Line:
+        line = cls()
+        for part in parts:
+            if isinstance(part, Line):
+                line.parts.extend(part.parts)
+            elif isinstance(part, tuple):
+                line.append(*part)
+            else:
+                line.append(part)
+        return line
+
+    def append(self, text: str, style: str | None = "") -> None:
+        if text:
+            self.parts.append((text, style or ""))
+
+    def append_text(self, other: Line) -> None:
+        self.parts.extend(other.parts)
+
+    @property
+    def cell_len(self) -> int:
+        return sum(len(text) for text, _ in self.parts)
+
+    @property
+    def plain(self) -> str:
+        return "".join(text for text, _ in self.parts)
+
+    def copy(self) -> Line:
+        line = Line()
+        line.parts = list(self.parts)
+        return line
+
+    def truncate(self, width: int, *, overflow: str = "crop", pad: bool = False) -> None:
+        """Cut to ``width`` cells (an ellipsis shows the cut), or pad with spaces."""
+        out: list[tuple[str, str]] = []
+        used = 0
+        cut = False
+        for text, style in self.parts:
+            if used + len(text) <= width:
+                out.append((text, style))
+                used += len(text)
+                continue
+            cut = True
+            if width - used > 0:
+                out.append((text[: width - used], style))
+                used = width
+            break
+        if cut and overflow == "ellipsis" and out:
+            text, style = out[-1]
+            out[-1] = (text[:-1] + "…", style)
+        if pad and used < width:
+            out.append((" " * (width - used), ""))
+        self.parts = out
+
+
+class Frame:
+    """The whole view, rendered by rich as segments, cropped to the console's width."""
+
+    def __init__(self, lines: list[Line]):
+        self.lines = lines
+
+    @property
+    def plain(self) -> str:
+        return "\n".join(line.plain for line in self.lines)
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        width = options.max_width
+        new_line = Segment.line()
+        for line in self.lines:
+            if line.cell_len > width:
+                line = line.copy()
+                line.truncate(width)
+            for text, style in line.parts:
+                yield Segment(text, _style(style))
+            yield new_line
+
+
+def step_aside() -> None:
+    """Keep the calling (dashboard) thread off the cores the loop's thread is pinned to, when
+    there are others.
+
+    ``hil run`` pins a real-time loop to one core and gives every thread of the process the same
+    SCHED_FIFO priority (they share one GIL: a thread at a lower priority, preempted while it
+    holds the GIL, would stall the loop). At equal FIFO priority a dashboard drawing on the
+    loop's core would keep it until the frame is done; on another core it only ever holds the
+    GIL for the switch interval. The priority stays as ``hil run`` set it, for that reason.
+    Cheap enough to call on every frame.
+    """
+    with contextlib.suppress(OSError, AttributeError):
+        loop_cpus = os.sched_getaffinity(threading.main_thread().native_id)
+        others = set(range(os.cpu_count() or 1)) - loop_cpus
+        if others and os.sched_getaffinity(0) != others:
+            os.sched_setaffinity(0, others)
 
 
 def interrupt_main() -> None:
@@ -116,9 +236,9 @@ def _limit_bound(limits: dict[str, float], name: str) -> float:
     return limit.bound if limit is not None else math.nan
 
 
-def _styled_line(chars: list[str], styles: list[str]) -> Text:
+def _styled_line(chars: list[str], styles: list[str]) -> Line:
     """One line from per-cell characters and styles, as runs of equal style."""
-    line = Text()
+    line = Line()
     start = 0
     for x in range(1, len(chars) + 1):
         if x == len(chars) or styles[x] != styles[start]:
@@ -134,7 +254,7 @@ def trend_lines(
     *,
     window_s: float = WINDOW_S,
     has_true_force: bool = True,
-) -> list[Text]:
+) -> list[Line]:
     """A text plot of the last ``window_s`` seconds: force against the setpoint band, then the
     valve states beneath (the paper's Figs. 9-12, live). Each column is ``window_s / width``
     seconds; ``height + 5`` lines, ``width`` cells wide."""
@@ -142,8 +262,8 @@ def trend_lines(
     plot_w = max(10, width - label_w)
     data = np.asarray(rows, dtype=float).reshape(-1, len(COLUMNS))
     if data.shape[0] == 0:
-        return [Text(" " * label_w + "waiting for the first sample…", style="dim")] + [
-            Text("") for _ in range(height + 4)]
+        return [Line(" " * label_w + "waiting for the first sample…", style="dim")] + [
+            Line("") for _ in range(height + 4)]
     t = data[:, 0]
     t_end = float(t[-1])
     keep = t > t_end - window_s
@@ -213,13 +333,13 @@ def trend_lines(
         both = est_r.get(x) == r
         put(x, r, "◉" if both else "●", "bold bright_white" if both else "bold green")
     labels = {0: hi, height // 2: (hi + lo) / 2, height - 1: lo}
-    lines: list[Text] = []
+    lines: list[Line] = []
     for r in range(height):
-        line = Text()
+        line = Line()
         line.append(f"{labels[r]:6.1f} ┤" if r in labels else "       │", style="dim")
         line.append_text(_styled_line(chars[r], styles[r]))
         lines.append(line)
-    lines.append(Text("       └" + "─" * plot_w, style="dim"))
+    lines.append(Line("       └" + "─" * plot_w, style="dim"))
     ticks = [" "] * plot_w
     right = f"t={t_end:.0f} s"
     for pos, text in ((0, f"-{window_s:.0f} s"), (plot_w // 2 - 3, f"-{window_s / 2:.0f} s"),
@@ -227,16 +347,16 @@ def trend_lines(
         for i, ch in enumerate(text):
             if 0 <= pos + i < plot_w:
                 ticks[pos + i] = ch
-    lines.append(Text(" " * label_w + "".join(ticks), style="dim"))
+    lines.append(Line(" " * label_w + "".join(ticks), style="dim"))
     for name, index, on_style in (("fill", _I["fill"], "green"), ("vent", _I["vent"], "red")):
         opened = np.zeros(plot_w, dtype=bool)
         np.logical_or.at(opened, col, data[:, index] > 0.5)
         cells = np.where(~present, " ", np.where(opened, "█", "─")).tolist()
         cell_styles = np.where(~present, "", np.where(opened, on_style, "grey35")).tolist()
-        line = Text.assemble((f"  {name} ", "bold"), ("│", "dim"))
+        line = Line.assemble((f"  {name} ", "bold"), ("│", "dim"))
         line.append_text(_styled_line(cells, cell_styles))
         lines.append(line)
-    legend = Text("        ")
+    legend = Line("        ")
     if has_true_force:
         legend.append("● true ", style="bold green")
     else:
@@ -253,26 +373,26 @@ def trend_lines(
     return lines
 
 
-def _box(title: str, lines: list[Text], width: int, style: str, *, pad: int = 1) -> list[Text]:
+def _box(title: str, lines: list[Line], width: int, style: str, *, pad: int = 1) -> list[Line]:
     """``lines`` inside a rounded box ``width`` cells wide, with ``title`` in the top edge."""
     inner = width - 2 - 2 * pad
     title = f" {title} "[: max(0, width - 4)]
-    top = Text.assemble(("╭─", style), (title, style), ("─" * (width - 3 - len(title)) + "╮",
+    top = Line.assemble(("╭─", style), (title, style), ("─" * (width - 3 - len(title)) + "╮",
                                                           style))
     out = [top]
     space = " " * pad
     for line in lines:
         body = line.copy()
         body.truncate(inner, overflow="ellipsis", pad=True)
-        out.append(Text.assemble(("│", style), space, body, space, ("│", style)))
-    out.append(Text("╰" + "─" * (width - 2) + "╯", style=style))
+        out.append(Line.assemble(("│", style), space, body, space, ("│", style)))
+    out.append(Line("╰" + "─" * (width - 2) + "╯", style=style))
     return out
 
 
-def _side_by_side(left: list[Text], right: list[Text], left_w: int, gap: int = 1) -> list[Text]:
+def _side_by_side(left: list[Line], right: list[Line], left_w: int, gap: int = 1) -> list[Line]:
     out = []
     for i in range(max(len(left), len(right))):
-        line = left[i].copy() if i < len(left) else Text(" " * left_w)
+        line = left[i].copy() if i < len(left) else Line(" " * left_w)
         line.truncate(left_w, pad=True)
         line.append(" " * gap)
         if i < len(right):
@@ -397,6 +517,7 @@ class Dashboard:
         import select
 
         while not self._closed.is_set():
+            step_aside()
             try:
                 ready, _, _ = select.select([fd], [], [], 0.1)
                 if not ready:
@@ -421,6 +542,7 @@ class Dashboard:
 
     def render(self) -> RenderableType:
         """The current view (rich calls this on its refresh thread)."""
+        step_aside()
         start = time.perf_counter()
         try:
             return self._render()
@@ -456,12 +578,9 @@ class Dashboard:
         lines = self._header(snap, has_true, width)
         lines += _side_by_side(trend, side, trend_w)
         lines += self._checks_box(width)
-        view = Text("\n").join(lines)
-        view.no_wrap = True
-        view.overflow = "crop"
-        return view
+        return Frame(lines)
 
-    def _header(self, snap, has_true: bool, width: int) -> list[Text]:
+    def _header(self, snap, has_true: bool, width: int) -> list[Line]:
         source = self._source
         scenario = getattr(source, "scenario", None)
         options = getattr(source, "options", None)
@@ -472,11 +591,11 @@ class Dashboard:
         else:
             what = f"watching {getattr(source, 'description', 'the bus')}"
         wall = time.perf_counter() - self._attached_wall
-        head = Text.assemble(("vbs-hil ", "bold"), (what, "cyan"), " ")
+        head = Line.assemble(("vbs-hil ", "bold"), (what, "cyan"), " ")
         if snap.duration_s:
             fraction = min(max(snap.t_s / snap.duration_s, 0.0), 1.0)
             speed = f" ×{snap.t_s / wall:,.0f}" if wall > 0.5 and snap.t_s > 0 else ""
-            clock_text = Text.assemble(
+            clock_text = Line.assemble(
                 (f" t {snap.t_s:7.1f} / {snap.duration_s:.1f} s ", "bold"), f"{fraction:4.0%} ",
                 (f"wall {wall:5.1f} s{speed}", "dim"))
             bar_w = max(5, width - head.cell_len - clock_text.cell_len)
@@ -485,24 +604,24 @@ class Dashboard:
             head.append("─" * (bar_w - done), style="grey30")
             head.append_text(clock_text)
         else:
-            head.append_text(Text.assemble((f"t {snap.t_s:7.1f} s", "bold"),
+            head.append_text(Line.assemble((f"t {snap.t_s:7.1f} s", "bold"),
                                            (" since the first frame", "dim")))
-        notes = Text("q or Ctrl-C stops", style="dim")
+        notes = Line("q or Ctrl-C stops", style="dim")
         failures = list(getattr(getattr(source, "builder", None), "controller_failures", []))
         if failures:
             t, how = failures[0]
-            notes = Text(f"controller failure at t = {t:.1f} s: {how}", style="bold red")
+            notes = Line(f"controller failure at t = {t:.1f} s: {how}", style="bold red")
         elif not has_true:
-            notes = Text("no true force on the bus: stability and gas need the bench's plant; "
+            notes = Line("no true force on the bus: stability and gas need the bench's plant; "
                          "q or Ctrl-C stops", style="yellow")
         return [head, notes]
 
-    def _side(self, snap, recent: np.ndarray, builder, has_true: bool) -> list[Text]:
+    def _side(self, snap, recent: np.ndarray, builder, has_true: bool) -> list[Line]:
         limits = self._limits()
-        out: list[Text] = []
+        out: list[Line] = []
 
         def row(label: str, *parts: Any) -> None:
-            out.append(Text.assemble((f"{label:<7}", "bold"), *parts))
+            out.append(Line.assemble((f"{label:<7}", "bold"), *parts))
 
         sp, db = snap.setpoint_lbf, snap.deadband_lbf
         row("force", f"setpoint {_fmt(sp)} ± {_fmt(db, 'g')} lbf")
@@ -599,7 +718,7 @@ class Dashboard:
             self._checks = [Measurement("dashboard", math.nan, "", None, Outcome.INFO,
                                         detail=f"checks not available yet: {error}")]
 
-    def _checks_box(self, width: int) -> list[Text]:
+    def _checks_box(self, width: int) -> list[Line]:
         has_true = getattr(self._source, "has_true_force", True)
         checks = [m for m in self._checks if not (m.name.startswith("estimate.") and has_true)]
         half = (len(checks) + 1) // 2
@@ -608,10 +727,10 @@ class Dashboard:
         name_w = max(10, cell_w - value_w - limit_w - 4 - 3)
         lines = []
         for i in range(half):
-            line = Text()
+            line = Line()
             for j, m in enumerate((checks[i], checks[i + half] if i + half < len(checks)
                                    else None)):
-                cell = Text()
+                cell = Line()
                 if m is not None:
                     name = m.name if len(m.name) <= name_w else m.name[: name_w - 1] + "…"
                     cell.append(f"{name:<{name_w}} ")
@@ -634,7 +753,7 @@ class Dashboard:
             title = "checks, live on the record so far: all passing"
         else:
             title = "checks: waiting for samples"
-        return _box(title, lines or [Text("")], width, "red" if failed else "green")
+        return _box(title, lines or [Line("")], width, "red" if failed else "green")
 
 
 def compact(value: float, unit: str, width: int = 9) -> str:
@@ -644,7 +763,7 @@ def compact(value: float, unit: str, width: int = 9) -> str:
     unit = {"count": "", "ratio": ""}.get(unit, unit)
     suffix = f" {unit}" if unit else ""
     text = ""
-    for spec in (".4g", ".3g", ".2g", ".0f"):
+    for spec in (".4g", ".3g", ".2g", ".1g", ".0f"):
         text = f"{value:{spec}}{suffix}"
         if len(text) <= width and "e" not in text:
             return text

@@ -1,0 +1,94 @@
+"""A real terminal for the dashboard tests: tmux on a private socket, and a private netns."""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import time
+import uuid
+from collections.abc import Iterator
+
+import pytest
+
+WIDTH, HEIGHT = 120, 40
+
+
+class Tmux:
+    """One tmux server of our own (``tmux -L``), one window of a fixed size."""
+
+    def __init__(self) -> None:
+        self.socket = f"hil-test-{uuid.uuid4().hex[:10]}"
+        self.started = False
+
+    def _tmux(self, *args: str, check: bool = True) -> str:
+        result = subprocess.run(["tmux", "-L", self.socket, *args], capture_output=True,
+                                text=True, timeout=10, check=check)
+        return result.stdout
+
+    def start(self, command: str) -> None:
+        """Run ``command`` (a shell line) in a fresh 120x40 window; ``EXIT=<code>`` follows it."""
+        # a terminal of its own size: not the COLUMNS/LINES of whoever started the tests
+        line = f"unset COLUMNS LINES; {command}; echo EXIT=$?; sleep 120"
+        self._tmux("new-session", "-d", "-x", str(WIDTH), "-y", str(HEIGHT), "-s", "hil",
+                   "bash --norc --noprofile -c " + shlex.quote(line))
+        self.started = True
+
+    def screen(self, history: int = 0) -> str:
+        """What the window shows now (``history`` lines of scrollback above it too)."""
+        args = ["capture-pane", "-p", "-t", "hil"]
+        if history:
+            args += ["-S", f"-{history}"]
+        return self._tmux(*args)
+
+    def keys(self, *keys: str) -> None:
+        self._tmux("send-keys", "-t", "hil", *keys)
+
+    def wait_for(self, pattern: str, timeout: float, *, history: int = 0) -> re.Match:
+        """Poll the screen until ``pattern`` (a regex) shows; the match."""
+        deadline = time.monotonic() + timeout
+        screen = ""
+        while time.monotonic() < deadline:
+            screen = self.screen(history)
+            match = re.search(pattern, screen)
+            if match:
+                return match
+            time.sleep(0.1)
+        raise AssertionError(f"{pattern!r} not on the screen within {timeout} s:\n{screen}")
+
+    def kill(self) -> None:
+        if self.started:
+            self._tmux("kill-server", check=False)
+
+
+@pytest.fixture
+def tmux() -> Iterator[Tmux]:
+    if shutil.which("tmux") is None:
+        pytest.skip("needs tmux")
+    session = Tmux()
+    try:
+        yield session
+    finally:
+        session.kill()
+
+
+@pytest.fixture
+def netns() -> Iterator[str]:
+    """A network namespace holding nothing but loopback, with the multicast route on it."""
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("needs root and iproute2 to make a private network namespace")
+    name = f"hil-dash-{uuid.uuid4().hex[:8]}"
+    try:
+        subprocess.run(["ip", "netns", "add", name], check=True, capture_output=True, timeout=10)
+    except subprocess.CalledProcessError as error:
+        pytest.skip(f"cannot create a network namespace: {error.stderr.decode().strip()}")
+    try:
+        for args in (["link", "set", "lo", "up"], ["link", "set", "lo", "multicast", "on"],
+                     ["route", "add", "224.0.0.0/4", "dev", "lo"]):
+            subprocess.run(["ip", "-n", name, *args], check=True, capture_output=True,
+                           timeout=10)
+        yield name
+    finally:
+        subprocess.run(["ip", "netns", "delete", name], capture_output=True, timeout=10)
