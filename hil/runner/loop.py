@@ -196,6 +196,7 @@ class ClosedLoop:
         self._expired: dict[int, None] = {}  # recently missed counters, oldest first
         self._dead = False
         self._bus_dead = False
+        self._bus_failure: tuple[float, str] | None = None
         self._last_status: ControllerStatus | None = None
         self._fill_opens = self._vent_opens = 0
         samples = round(self.scenario.duration_s / period)
@@ -219,6 +220,7 @@ class ClosedLoop:
                     # frame, so that the frame leaves on the deadline itself.
                     self._receive_until(deadline - self._guard_s)
                 self._expire_pending(k)
+                self._settle_bus_failure(final=False)
                 self._advance_to(t)
                 sp = self.scenario.setpoint.setpoint_lbf(t)
                 if (sp, self.deadband_lbf) != last_setpoint or (
@@ -257,6 +259,9 @@ class ClosedLoop:
         except KeyboardInterrupt:
             aborted = True
             self._expire_pending(None)
+        if self._bus_failure is not None:
+            time.sleep(0.2)  # the run is over: a dying process may now take its moment
+        self._settle_bus_failure(final=True)
         builder.final_cylinder_air_kg = self._state.cylinder_air_kg
         record = builder.build(None if aborted else self.scenario.duration_s)
         return LoopResult(
@@ -324,24 +329,27 @@ class ClosedLoop:
             return None
 
     def _bus_failed(self, error: Exception) -> None:
-        # A controller that dies can take its end of the bus with it (an slcan pty closes):
-        # say which happened, once, and let the plant run on with the valves as they were.
+        # A controller that dies can take its end of the bus with it (an slcan pty closes).
+        # Let the plant run on with the valves as they were, and say which it was once known:
+        # a killed process closes its end a moment before it can be reaped, and the loop must
+        # not wait for that.
         self._bus_dead = True
-        t = self._state.t_s
-        gone = None
-        if self.controller_gone is not None:
-            # A killed process closes its end of the bus a moment before it can be reaped:
-            # give it that moment, so the report says "killed by SIGKILL", not "bus failed".
-            for _ in range(20):
-                gone = self.controller_gone()
-                if gone is not None:
-                    break
-                time.sleep(0.025)
-        how = gone or f"the bus failed: {error}"
+        self._rejected["bus_errors"] += 1
         if not self._dead:
             self._dead = True
-            self.builder.controller_failures.append((t, how))
-        self._rejected["bus_errors"] += 1
+            self._bus_failure = (self._state.t_s, f"the bus failed: {error}")
+
+    def _settle_bus_failure(self, final: bool) -> None:
+        """Record a pending bus failure as what the controller says happened, or, at the end,
+        as the bus error itself."""
+        if self._bus_failure is None:
+            return
+        t_s, fallback = self._bus_failure
+        gone = self.controller_gone() if self.controller_gone is not None else None
+        if gone is None and not final:
+            return
+        self.builder.controller_failures.append((t_s, gone or fallback))
+        self._bus_failure = None
 
     def _run_time(self, wall: float) -> float:
         return self._now if self.options.fast else wall - self._t0

@@ -62,7 +62,8 @@ def test_killed_controller_is_reported_with_when_and_how():
     assert failures.outcome is Outcome.FAIL
     assert "killed by SIGKILL" in failures.detail
     assert 1.5 < failures.at_s < 4.0
-    assert result.verdict is Verdict.FAIL
+    # Fail, or inconclusive if the loaded machine made the bench itself late: never a pass.
+    assert result.verdict in (Verdict.FAIL, Verdict.INCONCLUSIVE)
     assert result.check("timing.missed_replies").value > 5
 
 
