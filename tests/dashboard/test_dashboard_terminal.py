@@ -84,7 +84,7 @@ def test_hil_run_shows_the_live_dashboard_then_the_report(tmux, tmp_path):
 def test_q_stops_a_run_as_ctrl_c_does(tmux, tmp_path):
     out = tmp_path / "long"
     tmux.start(f"{HIL} run --scenario long-mission --controller ma --out {out}")
-    tmux.wait_for(r"t +\d+\.\d / 3600\.0 s", timeout=25)
+    tmux.wait_for(r"t +[1-9]\d*\.\d / 3600\.0 s", timeout=25)  # the loop is running
     tmux.keys("q")
     tmux.wait_for(r"EXIT=\d+", timeout=30, history=200)
     final = tmux.screen(history=200)
