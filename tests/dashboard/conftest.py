@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shlex
@@ -21,6 +22,7 @@ class Tmux:
 
     def __init__(self) -> None:
         self.socket = f"hil-test-{uuid.uuid4().hex[:10]}"
+        self.socket_path = ""
         self.started = False
 
     def _tmux(self, *args: str, check: bool = True) -> str:
@@ -35,6 +37,7 @@ class Tmux:
         self._tmux("new-session", "-d", "-x", str(WIDTH), "-y", str(HEIGHT), "-s", "hil",
                    "bash --norc --noprofile -c " + shlex.quote(line))
         self.started = True
+        self.socket_path = self._tmux("display-message", "-p", "#{socket_path}").strip()
 
     def screen(self, history: int = 0) -> str:
         """What the window shows now (``history`` lines of scrollback above it too)."""
@@ -61,6 +64,8 @@ class Tmux:
     def kill(self) -> None:
         if self.started:
             self._tmux("kill-server", check=False)
+            with contextlib.suppress(OSError):  # the server leaves its socket behind
+                os.unlink(self.socket_path)
 
 
 @pytest.fixture
