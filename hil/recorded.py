@@ -84,11 +84,7 @@ def judge_record(
     returned unjudged (outcome INFO, value NaN) with the reason as their detail, so a table shows
     every check and says why some are missing.
     """
-    measurements = evaluate(record, limits)
-    rejected = dict(rejected or {})
-    measurements.append(Measurement.judge(
-        "bus.rejected_frames", sum(rejected.values()), "count", None,
-        detail=", ".join(f"{k}: {v}" for k, v in sorted(rejected.items()))))
+    measurements = evaluate(record, limits, rejected=dict(rejected or {}))
     if has_true_force:
         return measurements
     out = []
@@ -214,6 +210,9 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                           source=str(folder))
     notes: list[str] = []
     report = _read_report(report_path) if report_path.exists() else None
+    named = ((report or {}).get("bus") or {}).get("log")
+    if named and (folder / named).is_file():
+        log = folder / named  # the report says which log is the run's
     section = (report or {}).get("record")
     rows = read_trace(trace)
     period = _period(rows)

@@ -92,9 +92,13 @@ def resolve_limits(
 
 
 def evaluate(
-    record: RunRecord, limits: Mapping[str, float] | None = None
+    record: RunRecord,
+    limits: Mapping[str, float] | None = None,
+    *,
+    rejected: Mapping[str, int] | None = None,
 ) -> list[Measurement]:
-    """Every check of ``record``, judged by the default limits with ``limits`` applied."""
+    """Every check of ``record``, judged by the default limits with ``limits`` applied; with
+    ``rejected`` (frames the bench rejected, by kind) also ``bus.rejected_frames``."""
     deadband = float(np.max(record.deadband_lbf)) if record.samples else math.inf
     lim = resolve_limits(limits, deadband_lbf=deadband)
     out: list[Measurement] = []
@@ -109,6 +113,10 @@ def evaluate(
     out.append(Measurement.judge("plant.off_bottom_s", off_s, "s", lim["plant.off_bottom_s"],
                                  at_s=first_off, detail="the vehicle lifted off the seabed"
                                  if off_s else ""))
+    if rejected is not None:
+        out.append(Measurement.judge(
+            "bus.rejected_frames", sum(rejected.values()), "count", None,
+            detail=", ".join(f"{k}: {v}" for k, v in sorted(rejected.items()))))
     return out
 
 

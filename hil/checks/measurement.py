@@ -47,6 +47,17 @@ def at_least(bound: float) -> Limit:
     return Limit(">=", float(bound))
 
 
+def _json_safe(value: Any) -> Any:
+    """``value`` with every NaN or infinity, however deep, made null (JSON has neither)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 @dataclass(frozen=True)
 class Measurement:
     """One named check of a run.
@@ -113,5 +124,5 @@ class Measurement:
             "outcome": self.outcome.value,
             "at_s": self.at_s,
             "detail": self.detail,
-            **({"extra": self.extra} if self.extra else {}),
+            **({"extra": _json_safe(self.extra)} if self.extra else {}),
         }

@@ -150,6 +150,8 @@ class ClosedLoop:
         self.on_frame = on_frame
         self.on_sample = on_sample
         self.controller_gone = controller_gone
+        #: The limits the run will be judged by (set by the runner); a dashboard reads them.
+        self.limits: dict[str, float] = dict(scenario.limit_overrides())
         self._last_row: tuple | None = None
         self.period_s = sensor.period_s
         # Spin at most a fifth of a period: at 1 kHz a 2 ms spin would starve the controller.

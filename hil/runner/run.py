@@ -191,6 +191,7 @@ def _run(
             on_sample=recorder.on_sample if recorder else None,
             controller_gone=controller.gone,
         )
+        loop.limits = limits  # what a dashboard judges its live checks by
         if on_loop is not None:
             on_loop(loop)
         if not options.fast:
@@ -212,10 +213,7 @@ def _run(
             bus.shutdown()
         if recorder is not None:
             recorder.close()
-    measurements = evaluate(result.record, limits)
-    measurements.append(Measurement.judge(
-        "bus.rejected_frames", sum(result.rejected.values()), "count", None,
-        detail=", ".join(f"{k}: {v}" for k, v in sorted(result.rejected.items()))))
+    measurements = evaluate(result.record, limits, rejected=result.rejected)
     outcome = verdict(measurements, aborted=result.aborted)
     report = build_report(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
@@ -257,7 +255,8 @@ def build_report(
                      "plant": scenario.plant, "duration_s": scenario.duration_s},
         "controller": {"kind": options.controller, "description": controller_description,
                        "deadband_lbf": deadband},
-        "bus": {"spec": bus_used, "frames_sent": result.frames_sent,
+        "bus": {"spec": bus_used, "log": options.bus_log if options.out_dir else None,
+                "frames_sent": result.frames_sent,
                 "frames_received": result.frames_received,
                 "rejected": dict(sorted(result.rejected.items())),
                 "late_replies": result.late_replies,

@@ -183,3 +183,14 @@ def test_hil_run_cli_exit_codes_and_clear_errors(tmp_path):
     assert unknown.returncode == 3
     assert "no scenario named 'no-such'; known:" in unknown.stderr
     assert "Traceback" not in unknown.stderr
+
+
+def test_a_short_limit_cycling_run_still_writes_valid_json(tmp_path):
+    # Too short a hold for a spectrum: peak_hz is NaN, which JSON cannot carry.
+    result = run_bench(RunOptions(controller="ma", deadband_lbf=1.25, duration_s=6, seed=3,
+                                  out_dir=tmp_path))
+    report = json.loads((tmp_path / "report.json").read_text())
+    cycle = next(c for c in report["checks"] if c["name"] == "stability.limit_cycle_segments")
+    assert cycle["outcome"] == "fail" and cycle["extra"]["peak_hz"] == [None]
+    assert report["bus"]["log"] == "bus.blf"
+    assert result.verdict is Verdict.FAIL
