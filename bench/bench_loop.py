@@ -38,15 +38,16 @@ from hil.runner.run import RunOptions, run_bench  # noqa: E402
 from hil.runner.sweep import run_sweep  # noqa: E402
 
 
-def simulated(repeats: int) -> None:
+def simulated(repeats: int, *, files: bool = True) -> None:
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
             result = run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i,
-                                          out_dir=Path(tmp) / str(i)))
+                                          out_dir=Path(tmp) / str(i) if files else None))
             walls.append(result.report["durations"]["wall_s"])
     best, median = min(walls), statistics.median(walls)
-    print(f"| paper-step 315 s, KF ±1.25, virtual bus, files written | median {median:.3f} s "
+    what = "files written" if files else "no files"
+    print(f"| paper-step 315 s, KF ±1.25, virtual bus, {what} | median {median:.3f} s "
           f"({315 / median:,.0f}×) | best {best:.3f} s ({315 / best:,.0f}×) |")
 
 
@@ -124,6 +125,7 @@ def main() -> None:
     print(f"machine: {describe()}\n")
     print("| simulated time | | |\n|---|---|---|")
     simulated(3 if args.quick else 7)
+    simulated(3 if args.quick else 7, files=False)
     sweep(1 if args.quick else 3)
     print("\n| real time | bench's own | bench stream | send_periodic | ratio | reaction | "
           "missed | scheduling |\n|---|---|---|---|---|---|---|---|")
