@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import sys
 import tempfile
@@ -33,20 +32,33 @@ sys.path.insert(0, str(HERE.parent))
 
 from machine import describe  # noqa: E402
 
-from hil.plant.profile import load_plant_profile  # noqa: E402
 from hil.runner.run import RunOptions, run_bench  # noqa: E402
 from hil.runner.sweep import run_sweep  # noqa: E402
 
 
-def simulated(repeats: int, *, files: bool = True) -> None:
+def simulated(repeats: int, *, files: bool = True, one_core: bool = True) -> None:
+    """The whole ``run_bench`` call, timed from start to end (stub start-up, judging and the
+    files included). ``one_core=False`` lets the bench and stub threads use both cores, as
+    before ``hil.runner.realtime.one_core``: the side-by-side that explains why it is there."""
+    import contextlib
+
+    import hil.runner.run as run_module
+
     walls = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(repeats):
-            result = run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i,
-                                          out_dir=Path(tmp) / str(i) if files else None))
-            walls.append(result.report["durations"]["wall_s"])
+    saved = run_module.one_core
+    if not one_core:
+        run_module.one_core = contextlib.nullcontext
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for i in range(repeats):
+                start = time.perf_counter()
+                run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i,
+                                     out_dir=Path(tmp) / str(i) if files else None))
+                walls.append(time.perf_counter() - start)
+    finally:
+        run_module.one_core = saved
     best, median = min(walls), statistics.median(walls)
-    what = "files written" if files else "no files"
+    what = ("files written" if files else "no files") + ("" if one_core else ", threads free")
     print(f"| paper-step 315 s, KF ±1.25, virtual bus, {what} | median {median:.3f} s "
           f"({315 / median:,.0f}×) | best {best:.3f} s ({315 / best:,.0f}×) |")
 
@@ -62,11 +74,9 @@ def sweep(repeats: int) -> None:
 
 
 def _profile_at(rate_hz: float, folder: Path) -> Path:
-    base = load_plant_profile("paper")
     path = folder / f"paper-{rate_hz:g}hz.toml"
-    loadcell = dataclasses.replace(base.loadcell, sample_rate_hz=rate_hz, lowpass_cutoff_hz=0.0)
     text = (f'name = "paper-{rate_hz:g}hz"\n[loadcell]\nsample_rate_hz = {rate_hz}\n'
-            f"lowpass_cutoff_hz = {loadcell.lowpass_cutoff_hz}\n")
+            "lowpass_cutoff_hz = 0.0\n")
     path.write_text(text)
     return path
 
@@ -126,6 +136,7 @@ def main() -> None:
     print("| simulated time | | |\n|---|---|---|")
     simulated(3 if args.quick else 7)
     simulated(3 if args.quick else 7, files=False)
+    simulated(3 if args.quick else 7, files=False, one_core=False)
     sweep(1 if args.quick else 3)
     print("\n| real time | bench's own | bench stream | send_periodic | ratio | reaction | "
           "missed | scheduling |\n|---|---|---|---|---|---|---|---|")

@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="Kalman model: force change per second of open vent valve (default: 6.0)",
     )
     parser.add_argument(
+        "--sample-period", type=_number(0.0, strict=True), default=None, metavar="S",
+        help="LoadCell period the estimator steps by (default: the DBC's cycle, 0.1 s)",
+    )
+    parser.add_argument(
         "--watchdog", type=_number(0.0, strict=True), default=WATCHDOG_S, metavar="S"
     )
     parser.add_argument(
@@ -148,6 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             kf_vent_rate_lbf_per_s=args.kf_vent_rate,
             watchdog_s=args.watchdog,
             heartbeat_s=args.heartbeat,
+            sample_period_s=args.sample_period,
         )
 
         def _stop(signum: int, _frame: object) -> None:

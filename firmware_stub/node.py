@@ -121,6 +121,7 @@ class ControllerLogic:
         watchdog_s: float = WATCHDOG_S,
         heartbeat_s: float = HEARTBEAT_S,
         now: float = 0.0,
+        status_every: int = STATUS_EVERY,
     ):
         if not deadband_lbf >= 0:
             raise ValueError(f"deadband must be >= 0 lbf, got {deadband_lbf}")
@@ -132,6 +133,7 @@ class ControllerLogic:
         self.setpoint_missing = True
         self.watchdog_s = watchdog_s
         self.heartbeat_s = heartbeat_s
+        self.status_every = max(1, int(status_every))
 
         self._loadcell_id = self.codec.frame_id(LoadCell)
         self._setpoint_id = self.codec.frame_id(Setpoint)
@@ -244,7 +246,7 @@ class ControllerLogic:
         self._valves = (fill, vent)
 
         out = []
-        if counts["accepted"] % STATUS_EVERY == 0:
+        if counts["accepted"] % self.status_every == 0:
             out.append(self._status(now))
         out.append(self._valve_cmd(fill, vent, mode, frame.counter, estimate))
         return out
@@ -320,6 +322,8 @@ class ControllerNode:
         codec: the protocol codec (default: the repository's DBC).
         clock: the wall clock (``time.monotonic``).
         max_recv_errors: consecutive receive errors after which the node stops with a BusError.
+        sample_period_s: the LoadCell period the estimator steps by and the heartbeat counts in
+            (default: the DBC's LoadCell cycle, 100 ms).
     """
 
     def __init__(
@@ -339,11 +343,14 @@ class ControllerNode:
         codec: Codec | None = None,
         clock: Callable[[], float] = time.monotonic,
         max_recv_errors: int = 50,
+        sample_period_s: float | None = None,
     ):
         self.bus = bus
         self.codec = codec or load_codec()
         self.controller = controller
-        dt_s = self.codec.cycle_time_s(LoadCell)
+        # The sample period the estimator steps by: the DBC's LoadCell cycle unless the bench
+        # says its load cell runs at another rate.
+        dt_s = sample_period_s or self.codec.cycle_time_s(LoadCell)
         estimator = make_estimator(
             controller,
             ma_window=ma_window,
@@ -362,6 +369,7 @@ class ControllerNode:
             watchdog_s=watchdog_s,
             heartbeat_s=heartbeat_s,
             now=clock(),
+            status_every=round(1.0 / dt_s),  # 1 Hz in sample time
         )
         self.max_recv_errors = max_recv_errors
         self.error: BusError | None = None

@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,9 +32,8 @@ from hil.checks.builder import BOOL_COLUMNS, COLUMNS, RecordBuilder
 from hil.errors import ConfigError
 from hil.observer import needs_plant, observe_log
 from hil.protocol import Codec, ControllerStatus, FrameError, ValveCmd, load_codec
+from hil.runner.recorder import REPORT_NAME, TRACE_NAME
 
-TRACE_NAME = "trace.csv"
-REPORT_NAME = "report.json"
 #: Bus log suffixes python-can reads (``can.LogReader``), in the order a folder is searched.
 BUS_LOG_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db", ".csv")
 
@@ -224,21 +224,32 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                    "duration_s": rows[-1][0] + period if rows else 0.0,
                    "initial_cylinder_air_kg": math.nan, "final_cylinder_air_kg": math.nan,
                    "initial_buoyancy_lbf": math.nan, "counter_mismatches": 0, "limits": {}}
-    builder = RecordBuilder(section["clock"], float(section["sample_period_s"]),
-                            float(section["initial_cylinder_air_kg"]),
-                            float(section["initial_buoyancy_lbf"]))
+    try:
+        builder = RecordBuilder(section["clock"], float(section["sample_period_s"]),
+                                float(section["initial_cylinder_air_kg"]),
+                                float(section["initial_buoyancy_lbf"]))
+        builder.final_cylinder_air_kg = float(section["final_cylinder_air_kg"])
+        builder.counter_mismatches = int(section["counter_mismatches"])
+        builder.controller_failures = [
+            (float(f["t_s"]), str(f["how"]))
+            for f in (report or {}).get("controller_failures", [])]
+        duration_s = float(section["duration_s"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise ConfigError(
+            f"the 'record' section is not one hil run writes ({type(error).__name__}: "
+            f"{error}); expected the keys of docs/report.md", source=str(report_path)) from None
     builder.rows = rows
-    builder.final_cylinder_air_kg = float(section["final_cylinder_air_kg"])
-    builder.counter_mismatches = int(section["counter_mismatches"])
-    builder.controller_failures = [
-        (float(f["t_s"]), str(f["how"])) for f in (report or {}).get("controller_failures", [])]
     if log is not None:
-        builder.valve_events, builder.heartbeats = bus_events(log, codec)
+        try:
+            builder.valve_events, builder.heartbeats = bus_events(log, codec)
+        except (OSError, ValueError, EOFError, struct.error) as error:
+            raise ConfigError(f"not a bus log python-can can read: {error}",
+                              source=str(log)) from None
     else:
         notes.append("no bus log: valve events are taken from the trace's samples and there "
                      "are no heartbeats (timing.heartbeat_period_max_s fails)")
         builder.valve_events = _events_from_trace(rows)
-    record = builder.build(float(section["duration_s"]))
+    record = builder.build(duration_s)
     return RecordedRun(
         source=folder, record=record, limits=dict(section.get("limits") or {}),
         rejected=dict(((report or {}).get("bus") or {}).get("rejected") or {}),

@@ -31,7 +31,10 @@ class Limit:
     def __call__(self, value: float) -> bool:
         if value is None or (isinstance(value, float) and math.isnan(value)):
             return False
-        return value <= self.bound if self.op == "<=" else value >= self.bound
+        # Times built as k·period + latency miss a bound of whole periods by an ulp or so:
+        # 0.04999999999 s must pass ">= 0.05". A part in 10^9 is no measurable difference.
+        slack = 1e-9 * max(1.0, abs(self.bound))
+        return value <= self.bound + slack if self.op == "<=" else value >= self.bound - slack
 
     def __str__(self) -> str:
         return f"{self.op} {self.bound:g}"

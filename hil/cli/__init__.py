@@ -8,8 +8,23 @@ from collections.abc import Sequence
 
 from hil.errors import HilError
 
-#: Exit codes, shared by every subcommand.
-EXIT_PASS, EXIT_FAIL, EXIT_INCONCLUSIVE, EXIT_USAGE = 0, 1, 2, 3
+#: Exit codes, shared by every subcommand: 0 pass, 1 fail, 2 inconclusive, 3 usage or setup
+#: error, 130 aborted.
+EXIT_PASS, EXIT_FAIL, EXIT_INCONCLUSIVE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3, 130
+
+
+def exit_code(verdict) -> int:
+    """The exit code of a verdict (``hil.checks.Verdict``), the same for every subcommand."""
+    return {"pass": EXIT_PASS, "fail": EXIT_FAIL, "inconclusive": EXIT_INCONCLUSIVE,
+            "aborted": EXIT_ABORTED}[verdict.value]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error exits 3: 2 means "inconclusive" to whoever reads the code."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
 def _subcommand_modules() -> list[str]:
@@ -20,8 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every subcommand registered."""
     import importlib
 
-    parser = argparse.ArgumentParser(prog="hil", description=__doc__)
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser = _Parser(prog="hil", description=__doc__)
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in _subcommand_modules():
         importlib.import_module(f"hil.cli.{name}").add_subparser(subparsers)
     return parser
@@ -41,7 +56,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"hil {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_ABORTED
 
 
 if __name__ == "__main__":

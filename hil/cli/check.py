@@ -20,10 +20,9 @@ from rich.console import Console
 from rich.table import Table
 
 from hil.checks import Measurement, Outcome, Verdict, resolve_limits
+from hil.cli import exit_code
 from hil.errors import ConfigError
 from hil.recorded import load, not_judged
-
-EXIT_CODES = {Verdict.PASS: 0, Verdict.FAIL: 1, Verdict.INCONCLUSIVE: 2, Verdict.ABORTED: 2}
 
 
 def parse_limit(text: str) -> tuple[str, float]:
@@ -152,4 +151,4 @@ def _run(args: argparse.Namespace) -> int:
         }, indent=2, allow_nan=False) + "\n")
     if not measurements and not run.record.samples:
         raise ConfigError("nothing to judge: no samples", source=str(args.path))
-    return EXIT_CODES[outcome]
+    return exit_code(outcome)

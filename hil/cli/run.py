@@ -14,13 +14,12 @@ from pathlib import Path
 
 from rich.console import Console
 
-from hil.checks import Outcome, Verdict
+from hil.checks import Outcome
+from hil.cli import exit_code
 from hil.runner.controller import CONTROLLERS
 from hil.runner.loop import ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
 from hil.scenarios import known_scenarios
-
-EXIT_CODES = {Verdict.PASS: 0, Verdict.FAIL: 1, Verdict.INCONCLUSIVE: 2, Verdict.ABORTED: 130}
 
 
 def positive_float(text: str) -> float:
@@ -31,6 +30,28 @@ def positive_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: a whole number >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
     return value
 
 
@@ -53,11 +74,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="interface:channel[@bitrate], e.g. virtual:hil, slcan-pty, "
                         "slcan:/dev/ttyACM0@500000, socketcan:vcan0, udp_multicast:239.74.163.2; "
                         "default: in-process virtual bus (stub) or python-can's configuration")
-    parser.add_argument("--seed", type=int, default=0, help="load-cell noise seed")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="load-cell noise seed")
     parser.add_argument("--duration", type=positive_float, metavar="S",
                         help="cut the scenario short after S seconds")
     parser.add_argument("--plant", metavar="PROFILE", help="plant profile over the scenario's")
-    parser.add_argument("--latency-ms", type=float, default=10.0,
+    parser.add_argument("--latency-ms", type=non_negative_float, default=10.0,
                         help="fast mode: modelled controller latency (default 10 ms)")
 
 
@@ -180,5 +201,5 @@ def _run(args: argparse.Namespace) -> int:
     from hil.report import report_after_run  # report.html with plots, if matplotlib is there
 
     report_after_run(out_dir, console)
-    return EXIT_CODES[result.verdict]
+    return exit_code(result.verdict)
 

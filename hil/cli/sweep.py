@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -43,8 +44,10 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=3, help="seeds per case (default 3)")
     parser.add_argument("--scenario", default="paper-step")
     parser.add_argument("--duration", type=positive_float, metavar="S")
+    # A sweep always runs in simulated time (lock-step is what makes it fast and reproducible);
+    # --fast is accepted so the command reads like hil run's.
     parser.add_argument("--fast", action="store_true", default=True,
-                        help="simulated time (the only clock a sweep runs in)")
+                        help="simulated time: the only clock a sweep runs in (the default)")
     parser.add_argument("--workers", type=int, help="worker processes (default: one per core)")
 
 
@@ -79,6 +82,14 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.seeds < 1:
         raise ConfigError(f"got {args.seeds}; expected at least 1", field="--seeds")
+    if not args.controller or not args.deadband:
+        raise ConfigError("expected at least one controller and one deadband",
+                          field="--controller/--deadband")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"got {args.workers}; expected at least 1", field="--workers")
+    if any(not (d > 0 and math.isfinite(d)) for d in args.deadband):
+        raise ConfigError(f"got {args.deadband}; every deadband must be > 0 lbf",
+                          field="--deadband")
     unknown = sorted(set(args.controller) - {"ma", "kf"})
     if unknown:
         raise ConfigError(f"got {', '.join(unknown)}; a sweep runs the stub controllers ma, kf",

@@ -22,7 +22,8 @@ from rich.console import Console
 
 from hil.bus import open_bus
 from hil.checks import verdict
-from hil.cli.check import EXIT_CODES, add_limit_argument, limits_from, print_checks
+from hil.cli import exit_code
+from hil.cli.check import add_limit_argument, limits_from, print_checks
 from hil.cli.run import positive_float
 from hil.observer import BusObserver
 from hil.recorded import judge_record
@@ -119,4 +120,4 @@ def _run(args: argparse.Namespace) -> int:
                                 has_true_force=False)
     outcome = verdict(measurements)
     print_checks(console, measurements, outcome, show_estimate=True)
-    return EXIT_CODES[outcome]
+    return exit_code(outcome)

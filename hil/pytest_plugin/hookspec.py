@@ -30,11 +30,12 @@ def pytest_hil_prepare_controller(item: pytest.Item, bus: str | None) -> None:
 
     A board keeps its state from one test to the next (its estimate, its counter). Before this
     hook the plugin has left the bus silent for longer than the controller's watchdog (0.5 s,
-    ``fixtures/vbs.dbc``), so the board resynchronises on the next LoadCell counter; what it
-    cannot do is reset the board's estimator. Implement this hook in the bench's conftest to
-    power-cycle or reset the board (a relay, a debug probe, restarting a process)::
+    ``fixtures/vbs.dbc``), so the board resynchronises on the next LoadCell counter (the
+    firmware stub also restarts its estimator then; a board may not). Implement this hook in the
+    bench's conftest to power-cycle or reset the board (a relay, a debug probe, restarting a
+    process)::
 
         def pytest_hil_prepare_controller(item, bus):
             relay.power_cycle("vbs-board")
-            wait_for_heartbeat(...)
+            time.sleep(2.0)  # until its first ControllerStatus
     """

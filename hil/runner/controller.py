@@ -10,11 +10,13 @@
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
 import selectors
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -22,7 +24,7 @@ import can
 
 from hil.bus import open_bus
 from hil.errors import ControllerError
-from hil.protocol import Codec, ControllerStatus
+from hil.protocol import Codec
 
 CONTROLLERS = ("ma", "kf", "external")
 #: Bench bus spec meaning: start the stub as an slcan adapter on a pty and open that.
@@ -37,6 +39,7 @@ class StubSettings:
     deadband_lbf: float
     kf_fill_rate_lbf_per_s: float = 6.0
     kf_vent_rate_lbf_per_s: float = 6.0
+    sample_period_s: float = 0.1  # the load cell's, from the plant profile
 
     def argv(self) -> list[str]:
         return [
@@ -44,6 +47,7 @@ class StubSettings:
             "--deadband", f"{self.deadband_lbf:g}",
             "--kf-fill-rate", f"{self.kf_fill_rate_lbf_per_s:g}",
             "--kf-vent-rate", f"{self.kf_vent_rate_lbf_per_s:g}",
+            "--sample-period", repr(self.sample_period_s),
         ]
 
 
@@ -78,6 +82,7 @@ class StubThread(ControllerUnderTest):
             kf_fill_rate_lbf_per_s=settings.kf_fill_rate_lbf_per_s,
             kf_vent_rate_lbf_per_s=settings.kf_vent_rate_lbf_per_s,
             codec=codec,
+            sample_period_s=settings.sample_period_s,
         )
 
     def start(self) -> None:
@@ -141,27 +146,47 @@ class StubProcess(ControllerUnderTest):
                     if line.startswith("slcan device:"):
                         self.device = line.split(":", 1)[1].strip()
                     if line.startswith("firmware-stub ready"):
+                        self._drain()
                         return
         finally:
             selector.close()
+        self.stop(close_pipes=False)
+        stderr = self._process.stderr.read().decode(errors="replace").strip()
         self.stop()
-        stderr = (self._process.stderr.read().decode(errors="replace").strip()
-                  if self._process.stderr else "")
         raise ControllerError(
             f"the firmware stub did not come up within {timeout_s:g} s "
             f"({' '.join(argv[1:])}): {stderr or 'no message'}"
         )
 
-    def stop(self) -> None:
+    def _drain(self) -> None:
+        """Keep reading the stub's stdout and stderr: a full pipe would block it mid-run.
+        The last lines of stderr are kept for the report of a stub that dies."""
+        self.stderr_tail: collections.deque[str] = collections.deque(maxlen=20)
+        for stream, keep in ((self._process.stdout, False), (self._process.stderr, True)):
+            threading.Thread(target=self._read_all, args=(stream, keep), daemon=True).start()
+
+    def _read_all(self, stream, keep: bool) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            for raw in iter(stream.readline, b""):
+                if keep:
+                    self.stderr_tail.append(raw.decode(errors="replace").rstrip())
+
+    def stop(self, *, close_pipes: bool = True) -> None:
         process = self._process
-        if process is None or process.poll() is not None:
+        if process is None:
             return
-        process.terminate()
-        try:
-            process.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait(timeout=5)
+        if process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait(timeout=5)
+        if not close_pipes:
+            return
+        for stream in (process.stdout, process.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.close()
 
     def gone(self) -> str | None:
         process = self._process
@@ -179,17 +204,6 @@ class StubProcess(ControllerUnderTest):
     @property
     def pid(self) -> int | None:
         return self._process.pid if self._process else None
-
-
-def wait_for_heartbeat(bus: can.BusABC, codec: Codec, timeout_s: float) -> bool:
-    """Wait until a ControllerStatus arrives (the controller is on the bus); True if it did."""
-    status_id = codec.frame_id(ControllerStatus)
-    deadline = time.monotonic() + timeout_s
-    while (left := deadline - time.monotonic()) > 0:
-        msg = bus.recv(timeout=left)
-        if msg is not None and msg.arbitration_id == status_id:
-            return True
-    return False
 
 
 def virtual_channel() -> str:

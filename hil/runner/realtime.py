@@ -25,6 +25,10 @@ def sleep_until(deadline: float, *, spin_s: float = 0.002) -> float:
             time.sleep(left - spin_s)
 
 
+#: The loop thread's CPUs before configure_realtime pinned it.
+_affinity_before: set[int] | None = None
+
+
 def _thread_ids() -> list[int]:
     try:
         return sorted(int(tid) for tid in os.listdir("/proc/self/task"))
@@ -43,6 +47,9 @@ def configure_realtime(*, priority: int = 50, pin_cpu: int | None = None) -> lis
     notes = []
     if not hasattr(os, "sched_setscheduler"):
         return ["no SCHED_FIFO on this OS; running at normal priority"]
+    global _affinity_before
+    if hasattr(os, "sched_getaffinity"):
+        _affinity_before = os.sched_getaffinity(0)
     param = os.sched_param(priority)
     refused = None
     threads = _thread_ids()
@@ -67,12 +74,14 @@ def configure_realtime(*, priority: int = 50, pin_cpu: int | None = None) -> lis
 
 
 def restore_scheduling() -> None:
-    """Back to normal priority and all CPUs (after a real-time run in a long-lived process)."""
+    """Back to normal priority and the CPUs this thread had before :func:`configure_realtime`
+    (a long-lived process, pytest say, runs on after a real-time run)."""
     for tid in _thread_ids():
         with contextlib.suppress(AttributeError, OSError):
             os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-    with contextlib.suppress(AttributeError, OSError):
-        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    if _affinity_before is not None:
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setaffinity(0, _affinity_before)
 
 
 @contextlib.contextmanager

@@ -11,13 +11,13 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 import can
 
 from hil.checks.builder import BOOL_COLUMNS, COLUMNS
+from hil.errors import ConfigError
 
 TRACE_NAME = "trace.csv"
 REPORT_NAME = "report.json"
@@ -42,11 +42,22 @@ class Recorder:
 
     def __init__(self, out_dir: Path, bus_log: str = "bus.blf"):
         self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.trace_path = self.out_dir / TRACE_NAME
-        self.bus_log_path = self.out_dir / bus_log
-        self.report_path = self.out_dir / REPORT_NAME
-        self._trace_file = self.trace_path.open("w", newline="")
+        suffix = "".join(Path(bus_log).suffixes[-2:]) if bus_log.endswith(".gz") else (
+            Path(bus_log).suffix)
+        writers = sorted(can.io.logger.MESSAGE_WRITERS)
+        if suffix.lower().removesuffix(".gz") not in writers:
+            raise ConfigError(
+                f"python-can has no writer for {suffix or 'a name without a suffix'!r}; "
+                f"use one of {', '.join(writers)}", field="--bus-log")
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self.trace_path = self.out_dir / TRACE_NAME
+            self.bus_log_path = self.out_dir / bus_log
+            self.report_path = self.out_dir / REPORT_NAME
+            self._trace_file = self.trace_path.open("w", newline="")
+        except OSError as error:
+            raise ConfigError(f"cannot write the run's files here: {error.strerror}",
+                              source=str(self.out_dir)) from None
         self._trace = csv.writer(self._trace_file)
         self._trace.writerow(COLUMNS)
         self._bus_log = can.Logger(str(self.bus_log_path))
@@ -65,9 +76,10 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
+        # flush, not fsync: what must survive is a Ctrl-C or a dying controller, which the OS's
+        # page cache does; an fsync cost a tenth of a second per run for power cuts.
         try:
             self._trace_file.flush()
-            os.fsync(self._trace_file.fileno())
         finally:
             self._trace_file.close()
             self._bus_log.stop()

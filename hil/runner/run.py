@@ -156,7 +156,7 @@ def run_bench(
     codec = load_codec()
     settings = StubSettings(
         options.controller if options.controller != "external" else "kf", deadband,
-        options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s)
+        options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s)
     limits = {**scenario.limit_overrides(), **options.limits}
     # Simulated time: bench and stub thread on one core (entered before the stub thread starts,
     # so that it inherits it).
@@ -177,8 +177,15 @@ def _run(
     stop: threading.Event | None,
     on_loop: Callable[[ClosedLoop], None] | None,
 ) -> RunResult:
-    bus, controller, bus_used = open_bench_bus(options.bus, options.controller, settings, codec)
+    # Files first: a folder that cannot be written must fail before a bus or a stub is up.
     recorder = Recorder(options.out_dir, options.bus_log) if options.out_dir else None
+    try:
+        bus, controller, bus_used = open_bench_bus(
+            options.bus, options.controller, settings, codec)
+    except BaseException:
+        if recorder is not None:
+            recorder.close()
+        raise
     scheduling: list[str] = []
     try:
         loop = ClosedLoop(

@@ -113,7 +113,9 @@ def test_a_conftest_adjusts_the_limits_through_the_hook(pytester):
     result.stdout.fnmatch_lines(["E * valves.max_opens_per_min = * (limit <= 0.5): FAIL*"])
 
 
-def test_the_dashboard_shows_progress(pytester):
+def test_the_dashboard_shows_progress(pytester, monkeypatch):
+    # Under xdist the outer worker's variable would make the inner run think it is a worker.
+    monkeypatch.delenv("PYTEST_XDIST_WORKER", raising=False)
     pytester.makepyfile("""
         def test_watch(hil_run):
             assert hil_run("paper-step", controller="kf", deadband_lbf=5.0).passed
