@@ -324,6 +324,7 @@ class ControllerNode:
         max_recv_errors: consecutive receive errors after which the node stops with a BusError.
         sample_period_s: the LoadCell period the estimator steps by and the heartbeat counts in
             (default: the DBC's LoadCell cycle, 100 ms).
+        poll_s: the longest wait in ``recv``: how soon :meth:`stop` takes effect.
     """
 
     def __init__(
@@ -344,6 +345,7 @@ class ControllerNode:
         clock: Callable[[], float] = time.monotonic,
         max_recv_errors: int = 50,
         sample_period_s: float | None = None,
+        poll_s: float = 0.05,
     ):
         self.bus = bus
         self.codec = codec or load_codec()
@@ -376,7 +378,7 @@ class ControllerNode:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._poll_s = 0.05  # longest wait in recv, so stop() takes effect within it
+        self._poll_s = poll_s  # longest wait in recv, so stop() takes effect within it
 
     # --- lifecycle -----------------------------------------------------------------------
 

@@ -83,6 +83,7 @@ class StubThread(ControllerUnderTest):
             kf_vent_rate_lbf_per_s=settings.kf_vent_rate_lbf_per_s,
             codec=codec,
             sample_period_s=settings.sample_period_s,
+            poll_s=0.005,  # a sweep stops hundreds of these: 50 ms each was a tenth of a run
         )
 
     def start(self) -> None:

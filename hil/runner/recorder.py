@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -21,15 +20,8 @@ from hil.errors import ConfigError
 
 TRACE_NAME = "trace.csv"
 REPORT_NAME = "report.json"
-_BOOL_INDEX = frozenset(i for i, name in enumerate(COLUMNS) if name in BOOL_COLUMNS)
-
-
-def _cell(index: int, value: Any) -> str | int:
-    if index in _BOOL_INDEX:
-        return int(bool(value))
-    if isinstance(value, float) and math.isnan(value):
-        return ""
-    return format(value, ".10g") if isinstance(value, float) else value
+_BOOL_INDEX = tuple(i for i, name in enumerate(COLUMNS) if name in BOOL_COLUMNS)
+_NAN_INDEX = tuple(COLUMNS.index(name) for name in ("estimate_lbf", "latency_s"))
 
 
 class Recorder:
@@ -64,8 +56,16 @@ class Recorder:
         self._closed = False
 
     def on_sample(self, row: tuple) -> None:
-        """One finished trace row."""
-        self._trace.writerow([_cell(i, v) for i, v in enumerate(row)])
+        """One finished trace row: booleans as 0/1, a value that does not exist as empty."""
+        # Once per sample in the loop: index the few special columns instead of formatting
+        # every cell in Python (csv writes floats with repr, which round-trips exactly).
+        cells = list(row)
+        for i in _BOOL_INDEX:
+            cells[i] = 1 if cells[i] else 0
+        for i in _NAN_INDEX:
+            if cells[i] != cells[i]:
+                cells[i] = ""
+        self._trace.writerow(cells)
 
     def on_frame(self, msg: can.Message) -> None:
         """One frame sent or received (its timestamp already in run time)."""
