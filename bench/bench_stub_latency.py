@@ -18,11 +18,9 @@ factor the transport allows with nothing else running.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib.util
 import json
 import os
-import platform
 import select
 import shutil
 import subprocess
@@ -35,6 +33,9 @@ import can
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+from machine import describe  # noqa: E402
 
 from hil.bus import open_bus  # noqa: E402
 from hil.protocol import LoadCell, ValveCmd, load_codec  # noqa: E402
@@ -42,17 +43,6 @@ from hil.protocol import LoadCell, ValveCmd, load_codec  # noqa: E402
 GROUP = "239.74.163.2"
 WARMUP = 100
 STUB_ARGS = ["--controller", "kf", "--setpoint", "0", "--deadband", "1.25"]
-
-
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    with contextlib.suppress(OSError), open("/proc/cpuinfo") as handle:
-        for line in handle:
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    nproc = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{cpu}, nproc {nproc}, Python {platform.python_version()}, {platform.platform()}"
 
 
 def round_trips(bus: can.BusABC, frames: int, reply_id: int | None = None) -> list[float]:
@@ -238,7 +228,7 @@ def main() -> None:
         udp_driver(args.frames)
         return
 
-    print(f"machine: {machine()}")
+    print(f"machine: {describe()}")
     print("load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     print(f"{args.frames} lock-step round trips each, after {WARMUP} warm-up")
     print(f"{'transport':<34}{'p50 us':>9}{'p99 us':>9}{'max us':>10}{'rate/s':>9}{'x RT':>7}")

@@ -18,18 +18,9 @@ from pathlib import Path
 from rich.console import Console
 
 from hil.bus import open_bus
+from hil.cli.argtypes import non_negative_float
 from hil.errors import ConfigError
 from hil.replay import frame_ids, replay
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text}")
-    return value
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -51,9 +42,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         "(e.g. LoadCell,Setpoint)")
     parser.add_argument("--error-frames", action="store_true",
                         help="also send the log's error frames")
-    parser.add_argument("--skip", type=_seconds, default=60.0, metavar="S",
+    parser.add_argument("--skip", type=non_negative_float, default=60.0, metavar="S",
                         help="real time: shorten recorded silences longer than S (default 60)")
-    parser.add_argument("--gap", type=_seconds, default=0.0, metavar="S",
+    parser.add_argument("--gap", type=non_negative_float, default=0.0, metavar="S",
                         help="fast: at least S between frames (default 0)")
     parser.set_defaults(func=_run)
 

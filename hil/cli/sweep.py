@@ -12,7 +12,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from hil.cli.run import positive_float
+from hil.cli.argtypes import positive_float
 from hil.errors import ConfigError
 
 

@@ -23,8 +23,8 @@ from rich.console import Console
 from hil.bus import open_bus
 from hil.checks import verdict
 from hil.cli import exit_code
+from hil.cli.argtypes import positive_float
 from hil.cli.check import add_limit_argument, limits_from, print_checks
-from hil.cli.run import positive_float
 from hil.observer import BusObserver
 from hil.recorded import judge_record
 

@@ -153,6 +153,8 @@ class ClosedLoop:
         #: The limits the run will be judged by (set by the runner); a dashboard reads them.
         self.limits: dict[str, float] = dict(scenario.limit_overrides())
         self._last_row: tuple | None = None
+        self._air_per_buoyancy_at = math.nan
+        self._air_per_buoyancy_kg_per_lbf = math.nan
         self.period_s = sensor.period_s
         # Spin at most a fifth of a period: at 1 kHz a 2 ms spin would starve the controller.
         self._spin_s = min(self.options.spin_s, self.period_s / 5.0)
@@ -243,8 +245,7 @@ class ClosedLoop:
                 if not opts.fast:
                     sleep_until(deadline, spin_s=self._spin_s)
                 sent_wall = self._send_message(frame, t)
-                kg_per_lbf = 1.0 / n_to_lbf(gas.buoyancy_per_air_mass_n_per_kg(
-                    out.ambient_pressure_pa, model.temperature_k, model.water_density))
+                kg_per_lbf = self._air_per_buoyancy(out.ambient_pressure_pa)
                 row = [t, sp, self.deadband_lbf, n_to_lbf(out.reaction_force_n),
                        reading.force_lbf, math.nan, self._valves[0], self._valves[1],
                        out.off_bottom, n_to_lbf(out.wet_weight_n),
@@ -279,6 +280,17 @@ class ClosedLoop:
         )
 
     # -- plant ---------------------------------------------------------------------------------
+
+    def _air_per_buoyancy(self, pressure_pa: float) -> float:
+        """kg of air per lbf of buoyancy at ``pressure_pa``; the same every sample unless the
+        depth changes, so the last answer is kept."""
+        if pressure_pa != self._air_per_buoyancy_at:
+            model = self.model
+            self._air_per_buoyancy_at = pressure_pa
+            self._air_per_buoyancy_kg_per_lbf = 1.0 / n_to_lbf(
+                gas.buoyancy_per_air_mass_n_per_kg(
+                    pressure_pa, model.temperature_k, model.water_density))
+        return self._air_per_buoyancy_kg_per_lbf
 
     def _advance_to(self, t_s: float) -> None:
         state: PlantState = self._state

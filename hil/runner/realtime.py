@@ -91,7 +91,8 @@ def one_core() -> Iterator[None]:
     For the simulated clock with the controller on a thread: the bench and the controller take
     turns, never run at once, and a hand-off between threads on two cores costs a cross-core
     wake-up each way. On one core the same run is about twice as fast (``bench/bench_loop.py``).
-    The core is picked by process id, so a sweep's worker processes spread over the cores.
+    A thread already on one core stays there (a sweep gives each worker its own); otherwise
+    the core is picked by process id.
     """
     if not hasattr(os, "sched_setaffinity"):
         yield

@@ -224,7 +224,7 @@ def _run(
     outcome = verdict(measurements, aborted=result.aborted)
     report = build_report(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
-        result, scheduling)
+        result, scheduling, limits)
     if recorder is not None:
         recorder.write_report(report)
     return RunResult(outcome, measurements, report, result, options.out_dir)
@@ -248,6 +248,7 @@ def build_report(
     measurements: list[Measurement],
     result: LoopResult,
     scheduling: list[str],
+    limits: dict[str, float],
 ) -> dict[str, Any]:
     """The ``report.json`` document (schema in ``docs/report.md``)."""
     record = result.record
@@ -286,7 +287,7 @@ def build_report(
             "final_cylinder_air_kg": record.final_cylinder_air_kg,
             "initial_buoyancy_lbf": record.initial_buoyancy_lbf,
             "counter_mismatches": record.counter_mismatches,
-            "limits": {**scenario.limit_overrides(), **options.limits},
+            "limits": limits,
         },
         "controller_failures": [{"t_s": t, "how": how} for t, how in record.controller_failures],
         "checks": [m.to_dict() for m in measurements],

@@ -5,7 +5,9 @@ Each case is one fast run on its own in-process virtual bus, in a worker process
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import multiprocessing
 import os
 import statistics
 from concurrent.futures import ProcessPoolExecutor
@@ -55,6 +57,19 @@ def run_case(case: Case) -> dict[str, Any]:
     }
 
 
+def _pin_worker(counter) -> None:
+    """Give each worker process a core of its own, in turn: ``one_core`` then keeps the run on
+    it (choosing by pid alone, two workers could land on one core and the other sit idle)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    with counter.get_lock():
+        index = counter.value
+        counter.value += 1
+    with contextlib.suppress(OSError):
+        os.sched_setaffinity(0, {cpus[index % len(cpus)]})
+
+
 def run_sweep(
     controllers: list[str],
     deadbands: list[float],
@@ -69,7 +84,9 @@ def run_sweep(
              for c, d, s in itertools.product(controllers, deadbands, range(seeds))]
     workers = workers or min(len(cases), os.cpu_count() or 1)
     if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        counter = multiprocessing.Value("i", 0)
+        with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker,
+                                 initargs=(counter,)) as pool:
             results = list(pool.map(run_case, cases))
     else:
         results = [run_case(c) for c in cases]
