@@ -122,4 +122,6 @@ def test_the_dashboard_shows_progress(pytester, monkeypatch):
     """)
     result = run(pytester, "--hil-dashboard")
     result.assert_outcomes(passed=1)
-    result.stdout.fnmatch_lines(["t= *s  setpoint *  true *  estimate * lbf*"])
+    # The first progress line may follow pytest's file name on the same line: a fast run can
+    # print it before pytest's newline.
+    result.stdout.fnmatch_lines(["*t= *s  setpoint *  true *  estimate * lbf*"])
