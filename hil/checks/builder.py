@@ -65,11 +65,31 @@ class RecordBuilder:
         for name, values in zip(COLUMNS, data, strict=True):
             dtype = bool if name in BOOL_COLUMNS else float
             columns[name] = np.asarray(values, dtype=dtype)
-        events = self.valve_events
         if duration_s is None:
             duration_s = (
                 float(columns["t_s"][-1]) + self.sample_period_s if self.rows else 0.0
             )
+        return self._record(columns, duration_s, self.final_cylinder_air_kg)
+
+    def build_from(self, data: np.ndarray) -> RunRecord:
+        """The record of the first ``len(data)`` rows, given already converted to floats (one
+        column per :data:`COLUMNS` name), while the run may still go: a live view converts
+        only its new rows. Until the run ends the final air is the last row's."""
+        columns = {
+            name: data[:, i].astype(bool) if name in BOOL_COLUMNS else data[:, i].copy()
+            for i, name in enumerate(COLUMNS)
+        }
+        n = data.shape[0]
+        duration_s = float(data[-1, 0]) + self.sample_period_s if n else 0.0
+        air = COLUMNS.index("cylinder_air_kg")
+        final_air_kg = float(data[-1, air]) if n else self.initial_cylinder_air_kg
+        return self._record(columns, duration_s, final_air_kg)
+
+    def _record(
+        self, columns: dict[str, np.ndarray], duration_s: float, final_air_kg: float
+    ) -> RunRecord:
+        # The events copied once: a running loop may append to them meanwhile.
+        events = list(self.valve_events)
         return RunRecord(
             clock=self.clock,
             sample_period_s=self.sample_period_s,
@@ -78,11 +98,10 @@ class RecordBuilder:
             valve_t_s=np.asarray([e[0] for e in events], dtype=float),
             valve_fill=np.asarray([e[1] for e in events], dtype=bool),
             valve_vent=np.asarray([e[2] for e in events], dtype=bool),
-            heartbeat_t_s=np.asarray(self.heartbeats, dtype=float),
+            heartbeat_t_s=np.asarray(list(self.heartbeats), dtype=float),
             initial_cylinder_air_kg=self.initial_cylinder_air_kg,
-            final_cylinder_air_kg=self.final_cylinder_air_kg,
+            final_cylinder_air_kg=final_air_kg,
             initial_buoyancy_lbf=self.initial_buoyancy_lbf,
             counter_mismatches=self.counter_mismatches,
             controller_failures=list(self.controller_failures),
         )
-
