@@ -36,7 +36,8 @@ from hil.protocol import (
     ValveMode,
     load_codec,
 )
-from hil.runner.loop import Snapshot
+from hil.runner.loop import LoopOptions, Snapshot
+from hil.scenarios import Scenario
 
 #: Checks that need what only the bench knows (name prefix or name → why).
 _ONLY_THE_BENCH = "which is not on the bus (only the bench knows it)"
@@ -76,6 +77,11 @@ class BusObserver(can.Listener):
 
     #: The dashboard shows "no true force" for a source without one.
     has_true_force = False
+    #: Someone else's bus has no scenario, loop options or deadband of ours (the bus's deadband
+    #: is in each snapshot): what the dashboard shows of a ClosedLoop instead.
+    scenario: Scenario | None = None
+    options: LoopOptions | None = None
+    deadband_lbf = math.nan
 
     def __init__(
         self, codec: Codec | None = None, *, clock: str = "auto", description: str = "bus"

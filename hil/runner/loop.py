@@ -19,8 +19,9 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import can
 
@@ -125,6 +126,15 @@ class ClosedLoop:
         on_sample: called with each finished trace row (the :data:`COLUMNS` tuple).
         controller_gone: returns why the controller is gone (a process that exited), or None.
     """
+
+    # What a dashboard reads besides the above (hil.dashboard.source.DashboardSource).
+    #: The bench plays the plant: its true force and the cylinder are known.
+    has_true_force = True
+    description = "the bench's closed loop"
+    #: The record so far; made by :meth:`run` (a dashboard may attach before).
+    builder: RecordBuilder | None = None
+    #: Frames the controller reports it rejected: the bench does not read them.
+    controller_rejected: Mapping[str, int] = MappingProxyType({})
 
     def __init__(
         self,
