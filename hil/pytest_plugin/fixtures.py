@@ -164,18 +164,11 @@ def _dashboard(config: pytest.Config, session: HilSession) -> Iterator[Callable 
     capture = config.pluginmanager.getplugin("capturemanager")
     with capture.global_and_fixture_disabled() if capture else contextlib.nullcontext():
         console = Console()
-        view = None
         if console.is_terminal:
-            try:
-                from hil.dashboard import Dashboard  # type: ignore[import-not-found]
-            except ImportError:
-                Dashboard = None  # noqa: N806
-            if Dashboard is not None:
-                try:  # no key reading: pytest owns standard input
-                    view = Dashboard(console, keys=False)
-                except TypeError:
-                    view = Dashboard(console)
-        if view is None:
+            from hil.dashboard import Dashboard
+
+            view = Dashboard(console, keys=False)  # no key reading: pytest owns standard input
+        else:
             from hil.cli.run import ProgressLines
 
             view = ProgressLines(console)
