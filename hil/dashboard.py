@@ -38,7 +38,7 @@ from rich.segment import Segment
 from rich.style import Style
 from rich.text import Text
 
-from hil.checks import DEFAULT_LIMITS, Measurement, Outcome, RunRecord
+from hil.checks import Measurement, Outcome, RunRecord, limit_bound
 from hil.checks.builder import BOOL_COLUMNS, COLUMNS
 from hil.recorded import judge_record
 
@@ -238,10 +238,7 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
 
 
 def _limit_bound(limits: dict[str, float], name: str) -> float:
-    if name in limits:
-        return float(limits[name])
-    limit = DEFAULT_LIMITS.get(name)
-    return limit.bound if limit is not None else math.nan
+    return limit_bound(limits, name)
 
 
 def _styled_line(chars: list[str], styles: list[str]) -> Line:

@@ -25,6 +25,7 @@ import can
 
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
+from hil.checks.specs import SPECS
 from hil.errors import ConfigError
 from hil.protocol import (
     Codec,
@@ -38,12 +39,11 @@ from hil.protocol import (
 )
 from hil.runner.loop import Snapshot
 
-#: Checks that need what only the bench knows (name prefix or name → why).
+#: Checks that need what only the bench knows (name → why), from their specs' ``needs_plant``.
 _ONLY_THE_BENCH = "which is not on the bus (only the bench knows it)"
 NEEDS_PLANT: dict[str, str] = {
-    "stability.": f"needs the true plant force, {_ONLY_THE_BENCH}",
-    "gas.": f"needs the cylinder's air, {_ONLY_THE_BENCH}",
-    "plant.off_bottom_s": f"needs the plant state, {_ONLY_THE_BENCH}",
+    name: f"needs {spec.needs_plant}, {_ONLY_THE_BENCH}"
+    for name, spec in SPECS.items() if spec.needs_plant
 }
 
 #: Consecutive LoadCell frames without a ValveCmd after which the controller counts as stopped
@@ -53,10 +53,7 @@ DEAD_AFTER_MISSED = 10
 
 def needs_plant(name: str) -> str | None:
     """Why check ``name`` cannot be judged from the bus alone, or None if it can."""
-    for prefix, why in NEEDS_PLANT.items():
-        if name == prefix or (prefix.endswith(".") and name.startswith(prefix)):
-            return why
-    return None
+    return NEEDS_PLANT.get(name)
 
 
 class BusObserver(can.Listener):

@@ -1,0 +1,101 @@
+"""The stability checks (``stability.*``) on the true plant force, and the same figures on the
+controller's estimate (``estimate.*``, for information), from the hold statistics of
+:mod:`hil.checks.stability`.
+
+A run is cut into holds; each figure is the worst hold's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import NamedTuple
+
+import numpy as np
+
+from hil.checks.measurement import Limit, Measurement
+from hil.checks.record import RunRecord
+from hil.checks.specs import SPECS, CheckSpec
+from hil.checks.stability import all_hold_stats, rms_error_lbf
+
+
+class HoldChecks(NamedTuple):
+    """The five hold figures of one force signal, by spec, and how a detail names the signal."""
+
+    overshoot: CheckSpec
+    settling: CheckSpec
+    in_band: CheckSpec
+    rms: CheckSpec
+    limit_cycle: CheckSpec
+    what: str
+
+
+ON_TRUE_FORCE = HoldChecks(
+    SPECS["stability.max_overshoot_lbf"], SPECS["stability.max_settling_time_s"],
+    SPECS["stability.min_time_in_band"], SPECS["stability.rms_error_lbf"],
+    SPECS["stability.limit_cycle_segments"], "true force")
+ON_ESTIMATE = HoldChecks(
+    SPECS["estimate.max_overshoot_lbf"], SPECS["estimate.max_settling_time_s"],
+    SPECS["estimate.min_time_in_band"], SPECS["estimate.rms_error_lbf"],
+    SPECS["estimate.limit_cycle_segments"], "controller's estimate")
+
+
+def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
+    """The ``stability.*`` checks on the true force, judged by the resolved limits ``lim``
+    (none for a run without a hold)."""
+    return measure_holds(record, record.force_true_lbf, ON_TRUE_FORCE, lim)
+
+
+def measure_estimate(record: RunRecord) -> list[Measurement]:
+    """The ``estimate.*`` figures (information), none if the controller reported no estimate."""
+    if np.all(np.isnan(record.estimate_lbf)):
+        return []
+    return measure_holds(record, record.estimate_lbf, ON_ESTIMATE, {})
+
+
+def measure_holds(
+    record: RunRecord, force: np.ndarray, checks: HoldChecks, lim: Mapping[str, Limit]
+) -> list[Measurement]:
+    """``checks`` on the holds of ``force``; an informational spec is judged by no limit."""
+    stats = all_hold_stats(record, force)
+    if not stats:
+        return []
+    period = record.sample_period_s
+    t = record.t_s
+    what = checks.what
+    worst_over = max(stats, key=lambda s: s.overshoot_lbf)
+    settle = [
+        ((s.settled_at if s.settled_at is not None else s.hold.stop) - s.hold.start) * period
+        for s in stats
+    ]
+    worst_settle = int(np.argmax(settle))
+    in_band = [s.time_in_band for s in stats]
+    worst_band = int(np.argmin(in_band))
+    cycling = [s for s in stats if s.limit_cycle]
+    rms = rms_error_lbf(record, force, stats)
+
+    def step_text(s) -> str:
+        return (f"hold at {s.hold.setpoint_lbf:g} ± {s.hold.deadband_lbf:g} lbf from "
+                f"t = {t[s.hold.start]:.1f} s")
+
+    return [
+        checks.overshoot.judge(
+            worst_over.overshoot_lbf, lim,
+            at_s=None if worst_over.overshoot_at is None else float(t[worst_over.overshoot_at]),
+            detail=f"{what} beyond the band in the {step_text(worst_over)}"),
+        checks.settling.judge(
+            settle[worst_settle], lim, at_s=float(t[stats[worst_settle].hold.start]),
+            detail=f"{what} into the band to stay, {step_text(stats[worst_settle])}"
+            + ("" if stats[worst_settle].settled_at is not None else " (never settled)")),
+        checks.in_band.judge(
+            in_band[worst_band], lim, at_s=float(t[stats[worst_band].hold.start]),
+            detail=f"fraction of the {step_text(stats[worst_band])} with the {what} in band "
+            "after first entering it"),
+        checks.rms.judge(rms, lim, detail=f"{what} − setpoint while holding"),
+        checks.limit_cycle.judge(
+            len(cycling), lim,
+            at_s=float(t[cycling[0].hold.start]) if cycling else None,
+            detail=(f"{step_text(cycling[0])} oscillates: {cycling[0].alternating_exits} "
+                    f"alternating band exits, {cycling[0].reversals} fill↔vent reversals, "
+                    f"peak at {cycling[0].peak_hz:.2f} Hz") if cycling else "",
+            peak_hz=[s.peak_hz for s in cycling]),
+    ]
