@@ -56,6 +56,10 @@ DEFAULT_LIMITS: dict[str, Limit | None] = {
     if not spec.informational
 }
 
+_FOLLOW_DEADBAND: dict[str, FollowsDeadband] = {
+    name: spec.default for name, spec in SPECS.items() if isinstance(spec.default, FollowsDeadband)
+}
+
 #: The bench's own schedule: when it fails, the verdict is inconclusive, never fail.
 BENCH_SELF_CHECK = "timing.bench_schedule_error_p99_us"
 
@@ -78,12 +82,9 @@ def resolve_limits(
     Raises:
         ConfigError: for a name that is no check, or a bound that is not a number.
     """
-    limits = {
-        name: spec.default.at(deadband_lbf) if isinstance(spec.default, FollowsDeadband)
-        else spec.default
-        for name, spec in SPECS.items()
-        if spec.default is not None
-    }
+    limits = dict(DEFAULT_LIMITS)  # the order of SPECS, kept as the deadband's are filled in
+    for name, follows in _FOLLOW_DEADBAND.items():
+        limits[name] = follows.at(deadband_lbf)
     for name, bound in (overrides or {}).items():
         if name not in limits:
             raise ConfigError(

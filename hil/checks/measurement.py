@@ -50,6 +50,11 @@ def at_least(bound: float) -> Limit:
     return Limit(">=", float(bound))
 
 
+def outcome_of(value: float, limit: Limit | None) -> Outcome:
+    """INFO without a limit, else PASS if ``value`` meets it, else FAIL."""
+    return Outcome.INFO if limit is None else Outcome.PASS if limit(value) else Outcome.FAIL
+
+
 def _json_safe(value: Any) -> Any:
     """``value`` with every NaN or infinity, however deep, made null (JSON has neither)."""
     if isinstance(value, float):
@@ -97,8 +102,8 @@ class Measurement:
         **extra: Any,
     ) -> Measurement:
         """A measurement whose outcome is ``limit(value)`` (INFO when there is no limit)."""
-        outcome = Outcome.INFO if limit is None else Outcome.PASS if limit(value) else Outcome.FAIL
-        return cls(name, float(value), unit, limit, outcome, at_s, detail, dict(extra))
+        return cls(name, float(value), unit, limit, outcome_of(value, limit), at_s, detail,
+                   dict(extra))
 
     @property
     def passed(self) -> bool:

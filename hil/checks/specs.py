@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
-from hil.checks.measurement import Limit, Measurement, at_least, at_most
+from hil.checks.measurement import Limit, Measurement, at_least, at_most, outcome_of
 
 __all__ = ["RUN_DEADBAND", "SPECS", "CheckSpec", "FollowsDeadband", "limit_bound"]
 
@@ -90,8 +90,9 @@ class CheckSpec:
         """The measurement of this check: ``value`` judged by ``limits[name]`` (the resolved
         limits of the run; not read for an informational check)."""
         limit = None if self.default is None else limits[self.name]
-        return Measurement.judge(self.name, value, self.unit, limit, at_s=at_s, detail=detail,
-                                 **extra)
+        # Built here rather than through Measurement.judge: one call less, 24 times a run.
+        return Measurement(self.name, float(value), self.unit, limit, outcome_of(value, limit),
+                           at_s, detail, extra)
 
 
 _TRUE_FORCE = "the true plant force"
