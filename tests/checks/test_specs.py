@@ -173,10 +173,24 @@ def test_docs_table_lists_every_spec_with_its_unit_and_default_limit():
 
 def test_docs_name_no_check_that_is_not_a_spec():
     quoted = re.findall(r"`([^`\s]+)`", DOCS.read_text(encoding="utf-8"))
-    named = [q for q in quoted if q.partition(".")[0] in FAMILIES and "." in q]
+    # A file (`bus.blf`, `stability.py`) is no check, though its stem may be a family's name.
+    named = [q for q in quoted if q.partition(".")[0] in FAMILIES and "." in q
+             and not re.search(r"\.(py|blf|asc|log|csv|json|toml|md|html)$", q)]
     assert named, "docs/checks.md names no check at all"
     for name in named:
         if "*" in name:
             assert fnmatch.filter(SPECS, name), name
         else:
             assert name in SPECS, name
+
+
+def test_docs_list_the_checks_a_bus_log_cannot_judge():
+    text = " ".join(DOCS.read_text(encoding="utf-8").split())
+    start = text.index("Judged from a bus log alone")
+    paragraph = text[start:text.index(". ", start)]
+    listed = set()
+    for pattern, needs in re.findall(r"`([a-z]+\.[a-z0-9_*]+)` \(([^)]+)\)", paragraph):
+        names = fnmatch.filter(SPECS, pattern)
+        assert names and {SPECS[n].needs_plant for n in names} == {needs}, pattern
+        listed.update(names)
+    assert listed == {n for n, s in SPECS.items() if s.needs_plant}
