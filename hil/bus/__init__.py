@@ -6,7 +6,8 @@ A spec is ``interface[:channel][@bitrate]``::
     socketcan:vcan0                Linux SocketCAN (needs kernel CAN; see the error for vcan0)
     slcan:/dev/ttyACM0@500000      an slcan USB-CAN adapter (CANable, USBtin) or
                                    ``firmware-stub --slcan-pty``; @ is the CAN bit rate
-    udp_multicast:239.74.163.2     python-can's multicast bus between processes
+    udp_multicast:239.74.163.2     python-can's multicast bus between processes, bound to its
+                                   group, TTL 0 (this host only): see :mod:`hil.bus.multicast`
     pcan:PCAN_USBBUS1              any other python-can interface by its name
 
 With no spec, :func:`open_bus` defers to python-can's own configuration (``config_context``,

@@ -12,6 +12,7 @@ import can
 import can.interfaces
 import can.util
 
+from hil.bus import multicast
 from hil.errors import BusError, BusUnavailableError, ConfigError
 
 SPEC_FORMAT = (
@@ -114,6 +115,10 @@ def open_bus(spec: str | BusSpec | None = None, **kwargs: Any) -> can.BusABC:
     ``sleep_after_open=0`` is passed unless given: python-can otherwise sleeps 2 s after opening
     the serial port, which neither the stub's pseudo-terminal nor a CANable needs.
 
+    For udp_multicast the socket is bound to the group address, hears no other group and sends
+    with TTL 0 (this host only) unless ``hop_limit`` is given here or in python-can's
+    configuration: see :mod:`hil.bus.multicast`.
+
     Raises:
         BusSpecError: the spec is malformed.
         BusUnavailableError: the interface, driver or device does not exist here; the message
@@ -130,10 +135,15 @@ def open_bus(spec: str | BusSpec | None = None, **kwargs: Any) -> can.BusABC:
         raise _unknown_interface(label, interface)
     if interface == "slcan":
         kwargs.setdefault("sleep_after_open", 0)
+    if interface == "udp_multicast":
+        multicast.host_only_by_default(label, config, kwargs)
     try:
-        return can.Bus(**kwargs)
+        bus = can.Bus(**kwargs)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as error:
         raise _explain(label, interface, channel, error) from error
+    if interface == "udp_multicast":
+        multicast.isolate(bus, label)
+    return bus
 
 
 def _resolve_config(kwargs: dict[str, Any]) -> dict[str, Any]:

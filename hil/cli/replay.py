@@ -17,7 +17,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from hil.bus import open_bus
+from hil.bus import multicast, open_bus
 from hil.cli.argtypes import non_negative_float
 from hil.errors import ConfigError
 from hil.replay import frame_ids, replay
@@ -31,7 +31,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--bus", metavar="SPEC",
                         help="interface:channel[@bitrate], e.g. socketcan:vcan0, "
                         "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2 "
-                        "(default: python-can's configuration)")
+                        "(default: python-can's configuration). " + multicast.BUS_HELP)
     clock = parser.add_mutually_exclusive_group()
     clock.add_argument("--realtime", dest="realtime", action="store_true", default=True,
                        help="keep the recorded spacing (default)")

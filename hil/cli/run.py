@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rich.console import Console
 
+from hil.bus import multicast
 from hil.checks import Outcome
 from hil.cli import exit_code
 from hil.cli.argtypes import non_negative_float, non_negative_int, positive_float
@@ -41,7 +42,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bus", metavar="SPEC",
                         help="interface:channel[@bitrate], e.g. virtual:hil, slcan-pty, "
                         "slcan:/dev/ttyACM0@500000, socketcan:vcan0, udp_multicast:239.74.163.2; "
-                        "default: in-process virtual bus (stub) or python-can's configuration")
+                        "default: in-process virtual bus (stub) or python-can's configuration. "
+                        + multicast.BUS_HELP)
     parser.add_argument("--seed", type=non_negative_int, default=0, help="load-cell noise seed")
     parser.add_argument("--duration", type=positive_float, metavar="S",
                         help="cut the scenario short after S seconds")

@@ -20,7 +20,7 @@ from pathlib import Path
 import can
 from rich.console import Console
 
-from hil.bus import open_bus
+from hil.bus import multicast, open_bus
 from hil.checks import verdict
 from hil.cli import exit_code
 from hil.cli.argtypes import positive_float
@@ -36,7 +36,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--bus", metavar="SPEC",
                         help="interface:channel[@bitrate], e.g. socketcan:can0, "
                         "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2 "
-                        "(default: python-can's configuration); `hil devices` lists them")
+                        "(default: python-can's configuration); `hil devices` lists them. "
+                        + multicast.BUS_HELP)
     parser.add_argument("--duration", type=positive_float, metavar="S",
                         help="stop after S seconds (default: until q or Ctrl-C)")
     parser.add_argument("--log", type=Path, metavar="FILE",
