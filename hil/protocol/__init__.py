@@ -25,9 +25,12 @@ from hil.protocol.frames import (
     ValveCmd,
     ValveMode,
 )
+from hil.protocol.timing import HEARTBEAT_S, WATCHDOG_S
 
 __all__ = [
+    "HEARTBEAT_S",
     "KINDS",
+    "WATCHDOG_S",
     "Codec",
     "ControllerState",
     "ControllerStatus",
