@@ -186,3 +186,14 @@ def test_slcan_opens_without_python_cans_two_second_sleep():
     finally:
         device.shutdown()
     assert elapsed < 1.0  # python-can's default sleep_after_open is 2 s
+
+
+def test_a_multicast_bus_that_cannot_be_isolated_is_refused_and_shut_down():
+    # A bus that is not python-can's UdpMulticastBus as hil.bus.multicast knows it (another
+    # python-can's layout): refused rather than used hearing every group on the host.
+    from hil.bus.multicast import isolate
+
+    bus = can.Bus(interface="virtual", channel=f"hil-bus-{uuid.uuid4().hex[:8]}")
+    with pytest.raises(BusUnavailableError, match="cannot isolate"):
+        isolate(bus, "udp_multicast:239.74.163.2")
+    assert bus._is_shutdown
