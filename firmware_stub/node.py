@@ -8,8 +8,11 @@ The contract the bench relies on (``docs/protocol.md`` has the whole of it):
 - exactly one ValveCmd per *accepted* LoadCell, echoing its counter, sent at once;
 - the estimators step by the nominal LoadCell cycle of the DBC, never by the wall clock, so a
   bench that runs simulated time in lock-step sees what a real-time bench would;
-- every 10th accepted LoadCell (1 Hz in sample time) is preceded by a ControllerStatus, and while
-  no LoadCell arrives a ControllerStatus goes out every 1 s of wall clock;
+- the first LoadCell accepted after start or after a watchdog trip, and every 10th accepted
+  LoadCell (1 Hz in sample time), is preceded by a ControllerStatus, and while no LoadCell
+  arrives a ControllerStatus goes out every 1 s of wall clock. The first one matters: the idle
+  heartbeat stops when LoadCell frames start, so without it the gap from the last idle
+  heartbeat to the 10th frame was up to 1.0 + 0.9 s, over a watcher's 1.5 s limit;
 - watchdog: no valid LoadCell for 0.5 s of wall clock after the first one -> one ValveCmd with
   both valves closed and Mode WATCHDOG (EchoCounter = the last accepted), State WATCHDOG and the
   WatchdogTripped bit; the next LoadCell, whatever its counter, recovers;
@@ -37,6 +40,8 @@ import can
 from firmware_stub.controllers import Estimator, bang_bang, make_estimator
 from hil.errors import BusError
 from hil.protocol import (
+    HEARTBEAT_S,
+    WATCHDOG_S,
     Codec,
     ControllerState,
     ControllerStatus,
@@ -51,8 +56,6 @@ from hil.protocol import (
 
 log = logging.getLogger(__name__)
 
-WATCHDOG_S = 0.5
-HEARTBEAT_S = 1.0
 STATUS_EVERY = 10  # accepted LoadCell frames per heartbeat: 1 Hz at the 10 Hz LoadCell cycle
 _SATURATE = 255
 
@@ -224,6 +227,7 @@ class ControllerLogic:
             log.debug("rejected: LoadCell counter %d after %d", frame.counter, self._last_counter)
             self._last_counter = frame.counter  # resync: the next consecutive frame is accepted
             return []
+        first = self._resync  # the first of a run: the idle heartbeat has just stopped
         self._resync = False
         self._last_counter = self._last_accepted_counter = frame.counter
         self._last_loadcell_at = now
@@ -246,7 +250,7 @@ class ControllerLogic:
         self._valves = (fill, vent)
 
         out = []
-        if counts["accepted"] % self.status_every == 0:
+        if first or counts["accepted"] % self.status_every == 0:
             out.append(self._status(now))
         out.append(self._valve_cmd(fill, vent, mode, frame.counter, estimate))
         return out

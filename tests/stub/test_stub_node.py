@@ -26,7 +26,9 @@ from hil.protocol import (
 )
 
 
-def test_one_reply_per_frame_echoing_its_counter_with_heartbeat_every_tenth(bench_and_node):
+def test_one_reply_per_frame_echoing_its_counter_with_heartbeat_first_and_every_tenth(
+    bench_and_node,
+):
     bench, node = bench_and_node(controller="kf", setpoint_lbf=10.0, deadband_lbf=1.25)
     bench.counter = 200  # cross the 255 -> 0 wrap
     statuses = 0
@@ -37,7 +39,7 @@ def test_one_reply_per_frame_echoing_its_counter_with_heartbeat_every_tenth(benc
         assert reply.echo_counter == expected_counter
         assert not (reply.fill and reply.vent)
         assert reply.mode is ValveMode.REGULATE
-        if (k + 1) % 10 == 0:
+        if k == 0 or (k + 1) % 10 == 0:  # the first frame, then every 10th
             assert len(before) == 1 and isinstance(before[0], ControllerStatus), before
             assert before[0].state is ControllerState.RUN
             assert before[0].counter == statuses  # heartbeats counted, none sent in between

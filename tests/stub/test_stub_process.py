@@ -49,7 +49,8 @@ def test_exchange_over_slcan_pty_with_pythons_can_slcan_driver(slcan_stub):
         assert reply.echo_counter == expected
         assert reply.mode is ValveMode.REGULATE and reply.fill and not reply.vent
         statuses += before
-    assert len(statuses) == 3 and all(s.state is ControllerState.RUN for s in statuses)
+    assert len(statuses) == 4 and all(  # the first frame's, then every 10th
+        s.state is ControllerState.RUN for s in statuses)
     assert [s.counter for s in statuses] == sorted(s.counter for s in statuses)
     # a corrupted frame travels the same way, is counted and not answered
     good = CODEC.encode(LoadCell(force_lbf=20.0, counter=bench.counter))
@@ -121,7 +122,9 @@ def test_a_second_host_can_open_the_same_stub_after_the_first_closed(slcan_stub)
         reply, before = second.step(5.0)
     finally:
         _close_host(second.bus)
-    # the first thing the new host hears is the answer: nothing stale from the closed channel
-    assert before == []
+    # the first thing the new host hears is the answer (and the heartbeat that goes with the
+    # first frame of a run): nothing stale from the closed channel, no watchdog frame
+    assert [type(f) for f in before] == [ControllerStatus]
+    assert before[0].state is ControllerState.RUN and not before[0].watchdog_tripped
     assert reply.echo_counter == 0 and reply.mode is ValveMode.REGULATE
     assert stub.stop() == 0
