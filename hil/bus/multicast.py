@@ -23,11 +23,9 @@ it is, the bus is refused rather than used unisolated.
 
 from __future__ import annotations
 
-import os
 import socket
 import struct
 import sys
-from dataclasses import dataclass
 from typing import Any
 
 import can
@@ -51,16 +49,6 @@ IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)
 IPV6_MULTICAST_ALL = getattr(socket, "IPV6_MULTICAST_ALL", 29)
 
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
-
-
-@dataclass(frozen=True, slots=True)
-class MulticastOptions:
-    """The options of a multicast bus's socket, as read back from the kernel."""
-
-    bound_to: tuple[str, int]
-    hop_limit: int
-    loopback: bool
-    all_groups: bool | None  # None where the kernel has no such option (not Linux)
 
 
 def host_only_by_default(label: str, config: dict[str, Any], kwargs: dict[str, Any]) -> None:
@@ -148,27 +136,3 @@ def _set_all_groups_off(sock: socket.socket, level: int, option: int) -> None:
         if sys.platform.startswith("linux"):
             raise
 
-
-def socket_options(bus: can.BusABC) -> MulticastOptions:
-    """Read back, from the kernel, what a udp_multicast bus's socket binds and sends with."""
-    sock = socket.socket(fileno=os.dup(bus.fileno()))
-    try:
-        if sock.family == socket.AF_INET:
-            level, ttl, loop, all_ = (socket.IPPROTO_IP, socket.IP_MULTICAST_TTL,
-                                      socket.IP_MULTICAST_LOOP, IP_MULTICAST_ALL)
-        else:
-            level, ttl, loop, all_ = (socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS,
-                                      socket.IPV6_MULTICAST_LOOP, IPV6_MULTICAST_ALL)
-        try:
-            all_groups: bool | None = bool(sock.getsockopt(level, all_))
-        except OSError:
-            all_groups = None
-        name = sock.getsockname()
-        return MulticastOptions(
-            bound_to=(name[0], name[1]),
-            hop_limit=sock.getsockopt(level, ttl),
-            loopback=bool(sock.getsockopt(level, loop)),
-            all_groups=all_groups,
-        )
-    finally:
-        sock.close()
