@@ -9,10 +9,10 @@ The contract the bench relies on (``docs/protocol.md`` has the whole of it):
 - the estimators step by the nominal LoadCell cycle of the DBC, never by the wall clock, so a
   bench that runs simulated time in lock-step sees what a real-time bench would;
 - the first LoadCell accepted after start or after a watchdog trip, and every 10th accepted
-  LoadCell (1 Hz in sample time), is preceded by a ControllerStatus, and while no LoadCell
-  arrives a ControllerStatus goes out every 1 s of wall clock. The first one matters: the idle
-  heartbeat stops when LoadCell frames start, so without it the gap from the last idle
-  heartbeat to the 10th frame was up to 1.0 + 0.9 s, over a watcher's 1.5 s limit;
+  after it (1 Hz in sample time), is preceded by a ControllerStatus, and while no LoadCell
+  arrives a ControllerStatus goes out every 1 s of wall clock. Counting from the first matters:
+  the idle heartbeat stops when LoadCell frames start, so a heartbeat on the 10th frame only left
+  up to 1.0 + 0.9 s without one, over a watcher's 1.5 s limit;
 - watchdog: no valid LoadCell for 0.5 s of wall clock after the first one -> one ValveCmd with
   both valves closed and Mode WATCHDOG (EchoCounter = the last accepted), State WATCHDOG and the
   WatchdogTripped bit; the next LoadCell, whatever its counter, recovers;
@@ -155,6 +155,7 @@ class ControllerLogic:
         self._last_loadcell_at: float | None = None
         self._last_status_at = now
         self._status_counter = 0
+        self._run_accepted = 0  # LoadCells accepted since start or the last watchdog trip
 
     # --- inputs --------------------------------------------------------------------------
 
@@ -227,7 +228,8 @@ class ControllerLogic:
             log.debug("rejected: LoadCell counter %d after %d", frame.counter, self._last_counter)
             self._last_counter = frame.counter  # resync: the next consecutive frame is accepted
             return []
-        first = self._resync  # the first of a run: the idle heartbeat has just stopped
+        if self._resync:  # the first of a run: the idle heartbeat has just stopped
+            self._run_accepted = 0
         self._resync = False
         self._last_counter = self._last_accepted_counter = frame.counter
         self._last_loadcell_at = now
@@ -250,8 +252,9 @@ class ControllerLogic:
         self._valves = (fill, vent)
 
         out = []
-        if first or counts["accepted"] % self.status_every == 0:
+        if self._run_accepted % self.status_every == 0:
             out.append(self._status(now))
+        self._run_accepted += 1
         out.append(self._valve_cmd(fill, vent, mode, frame.counter, estimate))
         return out
 

@@ -107,6 +107,6 @@ def test_exchange_over_udp_multicast_between_processes(netns, spawn_stub):
     report = json.loads(result.stdout)
     assert report["echoes"] == list(range(40))
     assert all(report["fills"])  # 20 lbf over a 0 lbf setpoint: too heavy, fill
-    assert report["statuses"] == [0] * 5  # the first frame's heartbeat, then every 10th
+    assert report["statuses"] == [0] * 4  # the first frame's heartbeat, then every 10th
     assert stub.stop() == 0
     assert "Traceback" not in stub.stderr()

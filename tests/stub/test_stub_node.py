@@ -39,7 +39,7 @@ def test_one_reply_per_frame_echoing_its_counter_with_heartbeat_first_and_every_
         assert reply.echo_counter == expected_counter
         assert not (reply.fill and reply.vent)
         assert reply.mode is ValveMode.REGULATE
-        if k == 0 or (k + 1) % 10 == 0:  # the first frame, then every 10th
+        if k % 10 == 0:  # the first frame, then every 10th after it
             assert len(before) == 1 and isinstance(before[0], ControllerStatus), before
             assert before[0].state is ControllerState.RUN
             assert before[0].counter == statuses  # heartbeats counted, none sent in between
@@ -70,7 +70,7 @@ def test_hold_until_a_setpoint_arrives_then_setpoint_frames_rule(bench_and_node)
     bench, _ = bench_and_node(controller="ma", ma_window=1, deadband_lbf=1.0)  # no --setpoint
     replies = [bench.step(50.0) for _ in range(10)]
     assert all(r.mode is ValveMode.HOLD and not (r.fill or r.vent) for r, _ in replies)
-    status = replies[-1][1][0]
+    status = replies[0][1][0]  # the heartbeat of the first accepted frame
     assert status.setpoint_missing and status.state is ControllerState.RUN
     bench.send(Setpoint(setpoint_lbf=10.0, deadband_lbf=2.0, mode=SetpointMode.REGULATE))
     reply, _ = bench.step(50.0)
@@ -80,16 +80,16 @@ def test_hold_until_a_setpoint_arrives_then_setpoint_frames_rule(bench_and_node)
     bench.send(Setpoint(setpoint_lbf=10.0, deadband_lbf=2.0, mode=SetpointMode.HOLD))
     reply, _ = bench.step(50.0)
     assert reply.mode is ValveMode.HOLD and not (reply.fill or reply.vent)
-    for _ in range(7):
+    for _ in range(8):  # to the 21st accepted frame: 10 after the 11th, which had a heartbeat
         reply, before = bench.step(50.0)
     assert before and not before[0].setpoint_missing
 
 
 def test_sensor_fault_closes_valves_and_reports_fault(bench_and_node):
     bench, _ = bench_and_node(controller="kf", setpoint_lbf=0.0, deadband_lbf=1.0)
-    for _ in range(9):
+    for _ in range(10):
         bench.step(30.0)
-    reply, before = bench.step(30.0, sensor_fault=True)
+    reply, before = bench.step(30.0, sensor_fault=True)  # the 11th: with a heartbeat
     assert reply.mode is ValveMode.FAULT and not (reply.fill or reply.vent)
     assert before[0].state is ControllerState.FAULT and before[0].sensor_fault
     reply, _ = bench.step(30.0)
@@ -119,11 +119,13 @@ def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
     assert not [f for f in more if isinstance(f, ValveCmd)]
     # frames return, with whatever counter: accepted, regulating again
     bench.counter = 77
-    reply, _ = bench.step(30.0)
+    reply, first = bench.step(30.0)
     assert reply.echo_counter == 77 and reply.mode is ValveMode.REGULATE and reply.fill
-    after = [f for _ in range(9) for f in bench.step(30.0)[1]]  # accepted #10 brings a heartbeat
-    assert len(after) == 1
-    assert not after[0].watchdog_tripped and after[0].state is ControllerState.RUN
+    # the first frame of the new run brings a heartbeat, and so does the 10th after it
+    after = [f for _ in range(10) for f in bench.step(30.0)[1]]
+    for beats in (first, after):
+        assert len(beats) == 1
+        assert not beats[0].watchdog_tripped and beats[0].state is ControllerState.RUN
 
 
 def test_watchdog_timing(bench_and_node):

@@ -49,7 +49,7 @@ def test_exchange_over_slcan_pty_with_pythons_can_slcan_driver(slcan_stub):
         assert reply.echo_counter == expected
         assert reply.mode is ValveMode.REGULATE and reply.fill and not reply.vent
         statuses += before
-    assert len(statuses) == 4 and all(  # the first frame's, then every 10th
+    assert len(statuses) == 3 and all(  # the first frame's, then every 10th after it
         s.state is ControllerState.RUN for s in statuses)
     assert [s.counter for s in statuses] == sorted(s.counter for s in statuses)
     # a corrupted frame travels the same way, is counted and not answered
