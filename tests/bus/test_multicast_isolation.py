@@ -184,3 +184,61 @@ def test_two_bench_and_stub_pairs_on_two_groups_at_once_do_not_cross_talk(netns,
         assert bus["late_replies"] == 0, group
         # Each of its own frames looped back once, and no other bench's LoadCell or Setpoint.
         assert bus["own_frames_seen"] == bus["frames_sent"], group
+
+
+LISTEN = f"""
+    import json, sys, time
+    from hil.bus import open_bus
+
+    bus = open_bus("udp_multicast:{GROUP_A}")
+    print("ready", flush=True)
+    got, end = [], time.monotonic() + float(sys.argv[1])
+    while (left := end - time.monotonic()) > 0:
+        msg = bus.recv(left)
+        if msg is not None:
+            got.append(msg.arbitration_id)
+    bus.shutdown()
+    print(json.dumps(got), flush=True)
+"""
+
+SEND = f"""
+    import json, sys, time, can
+    from hil.bus import open_bus
+
+    kwargs = json.loads(sys.argv[1])
+    sender = open_bus("udp_multicast:{GROUP_A}", **kwargs)
+    local = open_bus("udp_multicast:{GROUP_A}")
+    for _ in range(5):
+        sender.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False))
+        time.sleep(0.02)
+    got = []
+    while (msg := local.recv(0.3)) is not None:
+        got.append(msg.arbitration_id)
+    sender.shutdown()
+    local.shutdown()
+    print(json.dumps(got))
+"""
+
+
+def _listener(netns: str, seconds: float) -> subprocess.Popen:
+    process = subprocess.Popen(
+        ["ip", "netns", "exec", netns, sys.executable, "-c", textwrap.dedent(LISTEN),
+         str(seconds)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert process.stdout.readline().strip() == "ready", process.stderr.read()
+    return process
+
+
+@pytest.mark.parametrize(("kwargs", "leaves"), [({}, False), ({"hop_limit": 1}, True)])
+def test_frames_leave_the_host_only_when_asked(two_hosts, kwargs, leaves):
+    here, there = two_hosts
+    listener = _listener(there, 2.0)
+    try:
+        result = subprocess.run(
+            ["ip", "netns", "exec", here, sys.executable, "-c", textwrap.dedent(SEND),
+             json.dumps(kwargs)], capture_output=True, text=True, timeout=60)
+        assert result.returncode == 0, result.stderr
+        heard_there = json.loads(listener.communicate(timeout=30)[0].splitlines()[-1])
+    finally:
+        listener.kill()
+    assert json.loads(result.stdout) == [0x100] * 5  # this host hears them either way
+    assert heard_there == ([0x100] * 5 if leaves else [])
