@@ -242,3 +242,37 @@ def test_frames_leave_the_host_only_when_asked(two_hosts, kwargs, leaves):
         listener.kill()
     assert json.loads(result.stdout) == [0x100] * 5  # this host hears them either way
     assert heard_there == ([0x100] * 5 if leaves else [])
+
+
+def test_watch_and_replay_keep_to_their_group(netns, tmp_path):
+    # A recorded run to replay: the bench's side of 5 s.
+    recorded = tmp_path / "recorded"
+    done = subprocess.run([sys.executable, "-m", "hil", "run", "--duration", "5", "--out",
+                           str(recorded), "--no-dashboard"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    stub = subprocess.Popen(
+        ["ip", "netns", "exec", netns, sys.executable, "-m", "firmware_stub", "--bus",
+         f"udp_multicast:{GROUP_A}", "--controller", "kf"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watchers = {}
+    try:
+        assert stub.stdout.readline().startswith("firmware-stub ready")
+        for group in (GROUP_A, GROUP_B):
+            watchers[group] = _hil(netns, "watch", "--bus", f"udp_multicast:{group}",
+                                   "--duration", "6", "--no-dashboard")
+        for process in watchers.values():  # each says when it watches
+            assert process.stdout.readline().startswith("hil watch:")
+        replay = _hil(netns, "replay", str(recorded / "bus.blf"), "--bus",
+                      f"udp_multicast:{GROUP_A}", "--fast", "--gap", "0.01",
+                      "--frames", "LoadCell,Setpoint")
+        out, err = replay.communicate(timeout=60)
+        assert replay.returncode == 0, out + err
+        said = {group: process.communicate(timeout=60)[0] for group, process in watchers.items()}
+    finally:
+        for process in [stub, *watchers.values()]:
+            process.kill()
+            process.wait(timeout=10)
+    frames_a = int(said[GROUP_A].split("hil watch: ")[-1].split(" frames")[0])
+    assert frames_a > 100, said[GROUP_A]  # the replayed LoadCells and the stub's answers
+    assert "hil watch: 0 frames" in said[GROUP_B], said[GROUP_B]
