@@ -10,6 +10,12 @@ too light (error below -deadband) -> Vent; inside the band both closed; never bo
 An estimator's :meth:`update` takes the new sample ``z`` (or None when the sample is unusable)
 and the valve command that was in force over the interval that just ended: the Kalman filter
 predicts with it, the moving average ignores it.
+
+The controller acts only on an estimator that has :attr:`converged` (see :func:`valve_command`);
+until then both valves stay closed. The Kalman filter converges when its variance nears its
+steady state: started on one sample and acting at once, it opened a valve on noise and, at
+±1.25 lbf, overshot before it had learnt anything (docs/checks.md has the figures). The moving
+average acts from its first sample.
 """
 
 from __future__ import annotations
@@ -26,6 +32,21 @@ DEFAULT_FILL_RATE_LBF_PER_S = 6.0
 DEFAULT_VENT_RATE_LBF_PER_S = 6.0
 #: The LoadCell cycle of fixtures/vbs.dbc (10 Hz); the node passes the DBC's value.
 DEFAULT_DT_S = 0.1
+#: The Kalman filter counts as converged once its variance is within this factor of its steady
+#: state (a standard deviation within 1.4x): from the 39th sample (3.8 s) with the paper's q, r.
+CONVERGED_VARIANCE_FACTOR = 2.0
+#: ...or once its variance is as low as this many samples' mean would make it, whichever comes
+#: first: with q = 0 the filter has no steady state and would otherwise never act.
+MAX_WARMUP_SAMPLES = 100
+
+
+def steady_state_variance(q: float, r: float) -> float:
+    """The scalar filter's steady-state variance after the correction (eq. 10's fixed point).
+
+    With ``M = P + q`` the prior, ``P = M r / (M + r)`` gives ``M**2 - q M - q r = 0``.
+    """
+    prior = (q + math.sqrt(q * q + 4.0 * q * r)) / 2.0
+    return prior * r / (prior + r)
 
 
 class MovingAverageEstimator:
@@ -40,6 +61,12 @@ class MovingAverageEstimator:
         self.n = n
         self._window: deque[float] = deque(maxlen=n)
         self.estimate = math.nan
+
+    @property
+    def converged(self) -> bool:
+        """True from the first sample: the moving average acts on the mean of what it has, as it
+        always has here (its failures at narrow bands are its lag's limit cycle, not its start)."""
+        return not math.isnan(self.estimate)
 
     def update(self, z_lbf: float | None, fill: bool = False, vent: bool = False) -> float:
         """Take one sample and return the new estimate (the valve state is not used)."""
@@ -69,6 +96,10 @@ class KalmanEstimator:
         dt_s: sample interval (the LoadCell cycle).
         x0: initial estimate; None takes the first sample.
         p0: initial variance; None takes ``r`` (the first sample is as good as one measurement).
+
+    It is :attr:`converged` once its variance has come down to within
+    :data:`CONVERGED_VARIANCE_FACTOR` of :func:`steady_state_variance` (or to ``r`` over
+    :data:`MAX_WARMUP_SAMPLES`, for a filter with no steady state).
     """
 
     def __init__(
@@ -99,12 +130,19 @@ class KalmanEstimator:
         self.dt_s = dt_s
         self._x0 = x0
         self._p0 = p0
+        self.converged_variance = max(CONVERGED_VARIANCE_FACTOR * steady_state_variance(q, r),
+                                      r / MAX_WARMUP_SAMPLES)
         self.reset()
 
     def reset(self) -> None:
         self.estimate = math.nan if self._x0 is None else float(self._x0)
         self.variance = self.r if self._p0 is None else float(self._p0)
         self.gain = math.nan
+
+    @property
+    def converged(self) -> bool:
+        """True once the estimate exists and its variance is near the steady state."""
+        return not math.isnan(self.estimate) and self.variance <= self.converged_variance
 
     def update(self, z_lbf: float | None, fill: bool = False, vent: bool = False) -> float:
         """Predict with the valve command of the interval just ended, then correct with ``z``."""
@@ -146,6 +184,16 @@ def bang_bang(estimate_lbf: float, setpoint_lbf: float, deadband_lbf: float) -> 
     if error < -deadband_lbf:
         return False, True
     return False, False
+
+
+def valve_command(
+    estimator: Estimator, setpoint_lbf: float, deadband_lbf: float
+) -> tuple[bool, bool]:
+    """:func:`bang_bang` on the estimator's estimate, both valves closed until it has
+    :attr:`converged`."""
+    if not estimator.converged:
+        return False, False
+    return bang_bang(estimator.estimate, setpoint_lbf, deadband_lbf)
 
 
 def make_estimator(

@@ -34,7 +34,7 @@ from typing import Self
 
 import can
 
-from firmware_stub.controllers import Estimator, bang_bang, make_estimator
+from firmware_stub.controllers import Estimator, make_estimator, valve_command
 from hil.errors import BusError
 from hil.protocol import (
     Codec,
@@ -240,7 +240,7 @@ class ControllerLogic:
         elif self.mode is SetpointMode.HOLD:
             fill, vent, mode = False, False, ValveMode.HOLD
         else:
-            fill, vent = bang_bang(estimate, self.setpoint_lbf, self.deadband_lbf)
+            fill, vent = valve_command(self.estimator, self.setpoint_lbf, self.deadband_lbf)
             mode = ValveMode.REGULATE
         self._sensor_fault = fault
         self._valves = (fill, vent)

@@ -11,11 +11,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from firmware_stub.controllers import (
+    MAX_WARMUP_SAMPLES,
     KalmanEstimator,
     MovingAverageEstimator,
     bang_bang,
     make_estimator,
+    steady_state_variance,
+    valve_command,
 )
+from hil.runner.run import RunOptions, run_bench
 
 DT = 0.1  # the LoadCell cycle
 RATE = 6.0  # lbf/s, fill and vent
@@ -162,3 +166,113 @@ def test_make_estimator_and_bad_parameters():
         KalmanEstimator(r=0.0)
     with pytest.raises(ValueError, match="at least 1"):
         MovingAverageEstimator(0)
+
+
+def test_steady_state_variance_is_the_fixed_point_of_eqs_9_and_10():
+    kf = KalmanEstimator()
+    for _ in range(5000):
+        kf.update(0.0)
+    assert steady_state_variance(0.001, 4.80) == pytest.approx(kf.variance, rel=1e-9)
+    assert steady_state_variance(0.0, 4.80) == 0.0
+
+
+def test_kalman_converges_near_its_steady_state_and_not_before():
+    kf = KalmanEstimator()
+    assert not kf.converged  # no sample yet
+    samples = 0
+    while not kf.converged:
+        kf.update(45.0)
+        samples += 1
+        assert samples < 1000
+    # Within a factor 2 of the steady-state variance: 39 samples (3.8 s) with the paper's q, r,
+    # by which time the white-noise standard deviation of the estimate is 0.37 lbf, not 2.19.
+    assert samples == 39
+    assert kf.variance <= 2 * steady_state_variance(0.001, 4.80) < kf.variance + 0.01
+    kf.reset()
+    assert not kf.converged
+
+
+def test_kalman_without_process_noise_still_converges():
+    kf = KalmanEstimator(q=0.0)
+    for _ in range(MAX_WARMUP_SAMPLES + 1):
+        kf.update(0.0)
+    assert kf.converged
+
+
+def test_a_long_sensor_fault_takes_the_kalman_filter_back_to_unconverged():
+    # Prediction alone grows the variance by q a sample: 100 s without a usable sample and
+    # the estimate is no longer fit to act on.
+    kf = KalmanEstimator()
+    for _ in range(200):
+        kf.update(45.0)
+    assert kf.converged
+    for _ in range(1000):
+        kf.update(None)
+    assert not kf.converged
+
+
+def test_valve_command_keeps_both_valves_closed_until_the_filter_has_converged():
+    kf = KalmanEstimator()
+    kf.update(40.0)  # one sample 5 lbf light of a 45 lbf setpoint: bang-bang would vent
+    assert bang_bang(kf.estimate, 45.0, 1.25) == (False, True)
+    assert valve_command(kf, 45.0, 1.25) == (False, False)
+    while not kf.converged:
+        kf.update(40.0)
+    assert valve_command(kf, 45.0, 1.25) == (False, True)
+    ma = MovingAverageEstimator(20)
+    assert valve_command(ma, 45.0, 1.25) == (False, False)  # nothing yet
+    ma.update(40.0)
+    assert valve_command(ma, 45.0, 1.25) == (False, True)  # the moving average acts at once
+
+
+@pytest.mark.parametrize("seed", [8, 14, 22])
+def test_the_kalman_controller_does_not_overshoot_on_its_first_samples(seed):
+    # Closed loop, the paper's plant at ±1.25 lbf. Acting on its first sample, the filter vented
+    # or filled on noise and overshot by 1.15-2.35 lbf in the first second on these seeds.
+    result = run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=seed))
+    record = result.loop.record
+    assert not (record.fill[:38] | record.vent[:38]).any()
+    assert result.check("stability.max_overshoot_lbf").value <= 0.5, result.summary()
+    assert result.passed, result.summary()
+
+
+def _resting_outside(record):
+    """Per step hold: how far (lbf) and how long (s) the true force was outside the band with
+    both valves closed, from the hold's first valve opening on."""
+    out = []
+    for start, stop in zip(*_step_holds(record), strict=True):
+        acting = (record.fill | record.vent)[start:stop]
+        first = int(np.argmax(acting))
+        x = record.force_true_lbf[start + first : stop]
+        sp, band = record.setpoint_lbf[start], record.deadband_lbf[start]
+        beyond = np.where(~acting[first:], np.abs(x - sp) - band, 0.0)
+        out.append((max(float(beyond.max()), 0.0), float(np.count_nonzero(beyond > 0)) * DT))
+    return out
+
+
+def _step_holds(record):
+    edges = np.flatnonzero(np.diff(record.setpoint_lbf) != 0) + 1
+    return edges, np.append(edges[1:], record.samples)
+
+
+@pytest.mark.slow
+def test_finding_the_kalman_controllers_true_force_rests_just_outside_the_band():
+    # The paper's design, kept as a finding (docs/checks.md): bang-bang closes the valve where
+    # the estimate enters the band, and the paper's filter carries a slowly changing estimate
+    # error of about 0.37 lbf, so after many steps the true force rests just outside the band
+    # with the estimate inside, until the estimate drifts across the edge. 25 seeds at ±1.25.
+    rests, errors = [], []
+    for seed in range(25):
+        result = run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=seed))
+        assert result.passed, (seed, result.summary())
+        record = result.loop.record
+        rests += _resting_outside(record)
+        errors.append(np.std((record.estimate_lbf - record.force_true_lbf)[200:]))
+    outside = [r for r in rests if r[1] > 0]
+    assert len(rests) == 125
+    assert len(outside) > 50  # 66 of 125 when measured
+    assert max(lbf for lbf, _ in outside) < 1.0  # 0.61 lbf
+    assert 10.0 < max(s for _, s in outside) < 15.0  # 13.7 s (seed 20)
+    # The estimate's error is about the 15 s standard error of the load cell itself (0.37 lbf,
+    # half the settling allowance): no estimator does much better within the settling time.
+    assert float(np.mean(errors)) == pytest.approx(0.37, abs=0.04)
