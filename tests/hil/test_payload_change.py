@@ -34,7 +34,7 @@ def test_kalman_restores_the_setpoint_after_each_payload_change(hil_run):
 @pytest.mark.stub
 @pytest.mark.xfail(strict=True, reason=(
     "the stub's Kalman filter meets an unmodelled payload step with a staircase of short fill "
-    "pulses (about 20 openings a minute against the limit of 10) and settles in about 25 s "
+    "pulses (about 20 openings a minute against the limit of 10) and settles in about 17 s "
     "against 15 s; strict, so a controller that fixes it turns this red until the test is updated"))
 def test_kalman_meets_the_default_limits_after_a_payload_change(hil_run):
     result = hil_run("payload-change", controller="kf")

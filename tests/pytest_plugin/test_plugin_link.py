@@ -24,7 +24,7 @@ def frames(codec, seconds):
 
 
 def test_play(hil_link, hil_options):
-    with hil_link("kf", deadband_lbf=5.0) as link:
+    with hil_link("ma", deadband_lbf=5.0) as link:  # acts on its first sample, as the kf does not
         start = time.perf_counter()
         playback = link.play(frames(link.codec, 1.5))
         wall = time.perf_counter() - start

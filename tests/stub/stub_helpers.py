@@ -6,9 +6,20 @@ import time
 
 import can
 
+from firmware_stub.controllers import KalmanEstimator
 from hil.protocol import ControllerStatus, LoadCell, ValveCmd, load_codec
 
 CODEC = load_codec()
+
+
+def kf_warmup_samples() -> int:
+    """Samples the stub's Kalman controller takes before it may open a valve (its filter
+    converging): 39 with the paper's tuning."""
+    kf, n = KalmanEstimator(), 0
+    while not kf.converged:
+        kf.update(0.0)
+        n += 1
+    return n
 
 
 class BenchSide:

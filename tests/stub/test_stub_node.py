@@ -10,7 +10,7 @@ import can
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from stub_helpers import CODEC, BenchSide
+from stub_helpers import CODEC, BenchSide, kf_warmup_samples
 
 from firmware_stub.node import ControllerNode
 from hil.protocol import (
@@ -85,7 +85,8 @@ def test_hold_until_a_setpoint_arrives_then_setpoint_frames_rule(bench_and_node)
 
 def test_sensor_fault_closes_valves_and_reports_fault(bench_and_node):
     bench, _ = bench_and_node(controller="kf", setpoint_lbf=0.0, deadband_lbf=1.0)
-    for _ in range(9):
+    warmup = kf_warmup_samples()  # the filter converges before it acts
+    for _ in range(warmup + (9 - warmup) % 10):  # and the next accepted frame is a heartbeat
         bench.step(30.0)
     reply, before = bench.step(30.0, sensor_fault=True)
     assert reply.mode is ValveMode.FAULT and not (reply.fill or reply.vent)
@@ -96,7 +97,8 @@ def test_sensor_fault_closes_valves_and_reports_fault(bench_and_node):
 
 def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
     bench, node = bench_and_node(controller="kf", setpoint_lbf=0.0, deadband_lbf=1.0)
-    for _ in range(5):
+    warmup = kf_warmup_samples()  # the filter converges before it acts
+    for _ in range(warmup + (5 - warmup) % 10):  # and accepted #10 after the silence a heartbeat
         reply, _ = bench.step(30.0)
     assert reply.fill
     last = reply.echo_counter
@@ -118,7 +120,9 @@ def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
     # frames return, with whatever counter: accepted, regulating again
     bench.counter = 77
     reply, _ = bench.step(30.0)
-    assert reply.echo_counter == 77 and reply.mode is ValveMode.REGULATE and reply.fill
+    # a new mission: its filter starts again from this sample and converges before it acts
+    assert reply.echo_counter == 77 and reply.mode is ValveMode.REGULATE
+    assert not (reply.fill or reply.vent)
     after = [f for _ in range(9) for f in bench.step(30.0)[1]]  # accepted #10 brings a heartbeat
     assert len(after) == 1
     assert not after[0].watchdog_tripped and after[0].state is ControllerState.RUN
@@ -387,4 +391,8 @@ def test_a_watchdog_trip_starts_a_new_mission(bench_and_node, controller):
     reply, _ = bench.step(45.0)
     # The first sample of the new mission is its estimate, not a blend with the old 15 lbf.
     assert reply.estimate_lbf == pytest.approx(45.0, abs=0.01)
+    if controller == "kf":  # a new mission's filter converges again before it acts
+        assert not (reply.fill or reply.vent)
+        for _ in range(kf_warmup_samples() - 1):
+            reply, _ = bench.step(45.0)
     assert reply.fill and not reply.vent

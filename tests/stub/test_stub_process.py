@@ -9,7 +9,7 @@ import time
 
 import can
 import pytest
-from stub_helpers import CODEC, BenchSide
+from stub_helpers import CODEC, BenchSide, kf_warmup_samples
 
 from hil.bus import open_bus
 from hil.protocol import ControllerState, ControllerStatus, LoadCell, ValveMode
@@ -42,6 +42,9 @@ def _close_host(bus) -> None:
 
 def test_exchange_over_slcan_pty_with_pythons_can_slcan_driver(slcan_stub):
     stub, bench = slcan_stub
+    for _ in range(kf_warmup_samples() - 1):  # the Kalman filter converges before it acts
+        reply, _ = bench.step(20.0)
+        assert reply.mode is ValveMode.REGULATE and not (reply.fill or reply.vent)
     statuses = []
     for _ in range(30):
         expected = bench.counter
