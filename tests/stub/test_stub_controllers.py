@@ -269,6 +269,9 @@ def test_finding_the_kalman_controllers_true_force_rests_just_outside_the_band()
         rests += _resting_outside(record)
         errors.append(np.std((record.estimate_lbf - record.force_true_lbf)[200:]))
     outside = [r for r in rests if r[1] > 0]
+    print(f"\nresting outside the band after {len(outside)} of {len(rests)} steps, by at most "
+          f"{max(lbf for lbf, _ in outside):.2f} lbf, for up to {max(s for _, s in outside):.1f} s;"
+          f" estimate error sd {np.mean(errors):.2f} lbf")
     assert len(rests) == 125
     assert len(outside) > 50  # 66 of 125 when measured
     assert max(lbf for lbf, _ in outside) < 1.0  # 0.61 lbf
