@@ -120,7 +120,8 @@ _SPECS: tuple[CheckSpec, ...] = (
               "how far beyond the band the true force went on the far side after first entering "
               "it", needs_plant=_TRUE_FORCE),
     CheckSpec("stability.max_settling_time_s", "s", at_most(15.0),
-              "from the start of a hold until the true force is inside the band to stay",
+              "from the start of a hold until the true force is inside the band to stay, "
+              "within what the load cell resolves",
               needs_plant=_TRUE_FORCE),
     CheckSpec("stability.min_time_in_band", "ratio", at_least(0.9),
               "fraction of each hold, after first entry, with the true force in the band",

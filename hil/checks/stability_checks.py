@@ -15,7 +15,7 @@ import numpy as np
 from hil.checks.measurement import Limit, Measurement
 from hil.checks.record import RunRecord
 from hil.checks.specs import SPECS, CheckSpec
-from hil.checks.stability import all_hold_stats, rms_error_lbf
+from hil.checks.stability import all_hold_stats, resolvable_error_lbf, rms_error_lbf
 
 
 class HoldChecks(NamedTuple):
@@ -42,21 +42,30 @@ ON_ESTIMATE = HoldChecks(
 def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
     """The ``stability.*`` checks on the true force, judged by the resolved limits ``lim``
     (none for a run without a hold)."""
-    return measure_holds(record, record.force_true_lbf, ON_TRUE_FORCE, lim)
+    # Settling allows for what the load cell resolves: the controller sees only its sensor.
+    return measure_holds(record, record.force_true_lbf, ON_TRUE_FORCE, lim,
+                         settle_tolerance_lbf=resolvable_error_lbf(record))
 
 
 def measure_estimate(record: RunRecord) -> list[Measurement]:
     """The ``estimate.*`` figures (information), none if the controller reported no estimate."""
     if np.all(np.isnan(record.estimate_lbf)):
         return []
-    return measure_holds(record, record.estimate_lbf, ON_ESTIMATE, {})
+    # The estimate is what the controller acts on: nothing to resolve.
+    return measure_holds(record, record.estimate_lbf, ON_ESTIMATE, {}, settle_tolerance_lbf=0.0)
 
 
 def measure_holds(
-    record: RunRecord, force: np.ndarray, checks: HoldChecks, lim: Mapping[str, Limit]
+    record: RunRecord,
+    force: np.ndarray,
+    checks: HoldChecks,
+    lim: Mapping[str, Limit],
+    *,
+    settle_tolerance_lbf: float,
 ) -> list[Measurement]:
-    """``checks`` on the holds of ``force``; an informational spec is judged by no limit."""
-    stats = all_hold_stats(record, force)
+    """``checks`` on the holds of ``force``, settled within the band widened by
+    ``settle_tolerance_lbf``; an informational spec is judged by no limit."""
+    stats = all_hold_stats(record, force, settle_tolerance_lbf=settle_tolerance_lbf)
     if not stats:
         return []
     period = record.sample_period_s
@@ -84,7 +93,10 @@ def measure_holds(
             detail=f"{what} beyond the band in the {step_text(worst_over)}"),
         checks.settling.judge(
             settle[worst_settle], lim, at_s=float(t[stats[worst_settle].hold.start]),
-            detail=f"{what} into the band to stay, {step_text(stats[worst_settle])}"
+            detail=f"{what} into the band to stay"
+            + (f" (within ± {settle_tolerance_lbf:.2f} lbf beyond it, what the load cell "
+               "resolves in 15 s)" if settle_tolerance_lbf > 0 else "")
+            + f", {step_text(stats[worst_settle])}"
             + ("" if stats[worst_settle].settled_at is not None else " (never settled)")),
         checks.in_band.judge(
             in_band[worst_band], lim, at_s=float(t[stats[worst_band].hold.start]),

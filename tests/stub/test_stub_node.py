@@ -10,7 +10,7 @@ import can
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from stub_helpers import CODEC, BenchSide
+from stub_helpers import CODEC, BenchSide, kf_warmup_samples
 
 from firmware_stub.node import ControllerNode
 from hil.protocol import (
@@ -87,9 +87,10 @@ def test_hold_until_a_setpoint_arrives_then_setpoint_frames_rule(bench_and_node)
 
 def test_sensor_fault_closes_valves_and_reports_fault(bench_and_node):
     bench, _ = bench_and_node(controller="kf", setpoint_lbf=0.0, deadband_lbf=1.0)
-    for _ in range(10):
+    warmup = kf_warmup_samples()  # the filter converges before it acts
+    for _ in range(warmup + (-warmup) % 10):  # and the next accepted frame brings a heartbeat
         bench.step(30.0)
-    reply, before = bench.step(30.0, sensor_fault=True)  # the 11th: with a heartbeat
+    reply, before = bench.step(30.0, sensor_fault=True)  # with a heartbeat
     assert reply.mode is ValveMode.FAULT and not (reply.fill or reply.vent)
     assert before[0].state is ControllerState.FAULT and before[0].sensor_fault
     reply, _ = bench.step(30.0)
@@ -98,7 +99,8 @@ def test_sensor_fault_closes_valves_and_reports_fault(bench_and_node):
 
 def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
     bench, node = bench_and_node(controller="kf", setpoint_lbf=0.0, deadband_lbf=1.0)
-    for _ in range(5):
+    warmup = kf_warmup_samples()  # the filter converges before it acts
+    for _ in range(warmup + (5 - warmup) % 10):  # and accepted #10 after the silence a heartbeat
         reply, _ = bench.step(30.0)
     assert reply.fill
     last = reply.echo_counter
@@ -120,7 +122,9 @@ def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
     # frames return, with whatever counter: accepted, regulating again
     bench.counter = 77
     reply, first = bench.step(30.0)
-    assert reply.echo_counter == 77 and reply.mode is ValveMode.REGULATE and reply.fill
+    # a new mission: its filter starts again from this sample and converges before it acts
+    assert reply.echo_counter == 77 and reply.mode is ValveMode.REGULATE
+    assert not (reply.fill or reply.vent)
     # the first frame of the new run brings a heartbeat, and so does the 10th after it
     after = [f for _ in range(10) for f in bench.step(30.0)[1]]
     for beats in (first, after):
@@ -391,4 +395,8 @@ def test_a_watchdog_trip_starts_a_new_mission(bench_and_node, controller):
     reply, _ = bench.step(45.0)
     # The first sample of the new mission is its estimate, not a blend with the old 15 lbf.
     assert reply.estimate_lbf == pytest.approx(45.0, abs=0.01)
+    if controller == "kf":  # a new mission's filter converges again before it acts
+        assert not (reply.fill or reply.vent)
+        for _ in range(kf_warmup_samples() - 1):
+            reply, _ = bench.step(45.0)
     assert reply.fill and not reply.vent
