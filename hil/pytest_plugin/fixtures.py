@@ -32,7 +32,7 @@ from hil.protocol import load_codec
 from hil.pytest_plugin.options import HilOptions
 from hil.pytest_plugin.player import HilLink
 from hil.pytest_plugin.result import CheckedMeasurement, HilResult, checks_of, limit_from
-from hil.pytest_plugin.session import HilSession, get_session
+from hil.pytest_plugin.session import HilSession, get_session, safe_component
 from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus
 from hil.runner.run import RunOptions, prepare, run_bench
 from hil.scenarios import Scenario, load_scenario
@@ -134,7 +134,8 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
         loaded, deadband = prepare(base)
         bench_limits = item.config.hook.pytest_hil_limits(
             item=item, scenario=loaded.name, controller=kind, deadband_lbf=deadband) or {}
-        label = f"{loaded.name}-{kind}-{deadband:g}lbf-seed{run_seed}"
+        # The scenario's name is the user's text: one safe file name, inside the test's folder.
+        label = safe_component(f"{loaded.name}-{kind}-{deadband:g}lbf-seed{run_seed}")
         out_dir = test_folder() / label
         for n in range(2, 1000):
             if not out_dir.exists():

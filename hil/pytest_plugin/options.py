@@ -15,6 +15,8 @@ option              ini                meaning
 ``--hil-seed``      ``hil_seed``       the session's noise seed (a test's ``seed=k`` adds k)
 ``--hil-out``       ``hil_out``        keep every test's artefacts under this folder
 ``--hil-dashboard`` ``hil_dashboard``  show the live dashboard while a run goes
+``--hil-lock-       ``hil_lock_        how long to wait for a shared interface that another
+timeout``           timeout``          session holds before the test errors (default 600 s)
 ==================  =================  =========================================================
 """
 
@@ -26,6 +28,7 @@ from pathlib import Path
 import pytest
 
 from hil.bus import BusSpecError, parse_bus_spec
+from hil.pytest_plugin.locks import DEFAULT_TIMEOUT_S, parse_timeout
 from hil.runner.controller import CONTROLLERS, SLCAN_PTY
 
 CLOCKS = ("fast", "realtime")
@@ -75,6 +78,13 @@ def parse_seed(text: str) -> int:
     return seed
 
 
+def parse_lock_timeout(text: str) -> float:
+    try:
+        return parse_timeout(text)
+    except ValueError as error:
+        raise pytest.UsageError(f"--hil-lock-timeout / hil_lock_timeout: {error}") from None
+
+
 @dataclass(frozen=True)
 class HilOptions:
     """The session's bench options, resolved from the command line, the ini file and defaults.
@@ -86,6 +96,7 @@ class HilOptions:
         seed: the session's seed.
         out: where every test's artefacts are kept, or None (each test's ``tmp_path``).
         dashboard: show the live dashboard during runs.
+        lock_timeout_s: how long to wait for a shared interface another session holds.
     """
 
     bus: str | None = None
@@ -94,6 +105,7 @@ class HilOptions:
     seed: int = 0
     out: Path | None = None
     dashboard: bool = False
+    lock_timeout_s: float = DEFAULT_TIMEOUT_S
 
     @property
     def fast(self) -> bool:
@@ -139,6 +151,12 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption(
         "--hil-dashboard", dest="hil_dashboard", action="store_true", default=None,
         help="show the live dashboard while a run goes (not under xdist; ini: hil_dashboard)")
+    group.addoption(
+        "--hil-lock-timeout", dest="hil_lock_timeout", type=parse_lock_timeout, default=None,
+        metavar="SECONDS",
+        help="how long a test waits for a shared interface (an adapter, vcan) that another "
+        f"session holds before it errors naming the holder (default {DEFAULT_TIMEOUT_S:g}; "
+        "ini: hil_lock_timeout)")
 
     parser.addini("hil_bus", "vbs-hil: bench bus spec (see --hil-bus)", default="")
     parser.addini("hil_controller", "vbs-hil: controller under test (see --hil-controller)",
@@ -150,6 +168,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                   default="")
     parser.addini("hil_dashboard", "vbs-hil: show the live dashboard (see --hil-dashboard)",
                   type="bool", default=False)
+    parser.addini("hil_lock_timeout", "vbs-hil: seconds to wait for a shared interface "
+                  "(see --hil-lock-timeout)", default="")
 
 
 def resolve_options(config: pytest.Config) -> HilOptions:
@@ -182,5 +202,8 @@ def resolve_options(config: pytest.Config) -> HilOptions:
     dashboard = config.getoption("hil_dashboard")
     if dashboard is None:
         dashboard = bool(config.getini("hil_dashboard"))
+    lock_timeout_s = config.getoption("hil_lock_timeout")
+    if lock_timeout_s is None:
+        lock_timeout_s = parse_lock_timeout(ini("hil_lock_timeout") or str(DEFAULT_TIMEOUT_S))
     return HilOptions(bus=bus, controller=controller, clock=clock, seed=seed, out=out,
-                      dashboard=dashboard)
+                      dashboard=dashboard, lock_timeout_s=lock_timeout_s)

@@ -21,7 +21,7 @@ import can
 import pytest
 
 from hil.bus import parse_bus_spec
-from hil.pytest_plugin.locks import InterfaceLock, lock_path, needs_lock
+from hil.pytest_plugin.locks import InterfaceLock, LockError, lock_path, needs_lock
 from hil.pytest_plugin.options import HilOptions
 from hil.runner.controller import SLCAN_PTY
 
@@ -42,6 +42,15 @@ SLCAN_USB_IDS = frozenset({(0x16D0, 0x117E)})
 #: fixtures/vbs.dbc), after which it accepts any LoadCell counter again.
 QUIET_S = 0.6
 _UNSAFE = re.compile(r"[^A-Za-z0-9._\[\]=+,-]+")
+
+
+def safe_component(text: str, limit: int = 120) -> str:
+    """``text`` as one file name inside its folder: no separators, never ``.`` or ``..``.
+
+    Scenario names and test ids come from files the user wrote (``name = "../../x"``); a run's
+    folder must stay under ``--hil-out`` whatever they say."""
+    safe = _UNSAFE.sub("_", text)[:limit]
+    return safe if safe.strip(".") else safe.replace(".", "_") or "_"
 
 
 def is_virtual(spec: str | None) -> bool:
@@ -142,7 +151,16 @@ class HilSession:
         path = lock_path(target)
         held = self._held.get(path)
         if held is None:
-            held = self._held[path] = [InterfaceLock(target).acquire(), 0]
+            lock = InterfaceLock(target, timeout_s=self.options.lock_timeout_s)
+            try:
+                lock.acquire()
+            except LockError as error:
+                refused = str(error)
+            else:
+                refused = None
+            if refused is not None:  # outside the except: one line, no chained traceback
+                pytest.fail(refused, pytrace=False)
+            held = self._held[path] = [lock, 0]
         held[1] += 1
         try:
             yield
@@ -247,9 +265,8 @@ class HilSession:
         """``--hil-out``'s folder for ``item`` (None: the test's ``tmp_path``)."""
         if self.options.out is None:
             return None
-        parts = [p for p in re.split(r"::|/", item.nodeid) if p]
-        safe = [_UNSAFE.sub("_", p)[:120] for p in parts]
-        return self.options.out.joinpath(*safe)
+        parts = [p for p in re.split(r"::|/|\\", item.nodeid) if p]
+        return self.options.out.joinpath(*(safe_component(p) for p in parts))
 
 
 #: Where the plugin's state lives: ``config.stash[HIL_SESSION]``.
