@@ -12,6 +12,12 @@ set -u
 out=$1
 repo=$2
 pytest_timeout=${3:-600}
+case $pytest_timeout in # it reaches `timeout` and awk: digits only, as ci/env-number.sh checks
+  '' | *[!0123456789]*)
+    echo "vcan-guest.sh: PYTEST_TIMEOUT_S=$pytest_timeout is not a whole number of seconds" >&2
+    exit 2
+    ;;
+esac
 
 exec >"$out/guest.log" 2>&1
 uptime_s() { cut -d' ' -f1 /proc/uptime; }

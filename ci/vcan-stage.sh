@@ -17,17 +17,25 @@
 # Root is needed only to apt-get install what is missing (CI runs as root).
 # Settings (environment): VBS_VCAN_TIMEOUT (whole guest run, s, default 900),
 # VBS_VCAN_KERNEL (a vmlinuz path), VBS_VCAN_RESULTS (default out/vcan), VBS_VNG_VENV.
+# Numbers are checked to be digits (ci/env-number.sh) before anything else runs;
+# VBS_VCAN_CHECK_SETTINGS=1 checks the settings, prints them and exits (nothing installed or run).
 set -euo pipefail
 
 REPO=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$REPO"
+# shellcheck source=ci/env-number.sh
+source "$REPO/ci/env-number.sh"
 
-TIMEOUT=${VBS_VCAN_TIMEOUT:-900}
+TIMEOUT=$(env_number VBS_VCAN_TIMEOUT 900 1 86400) || exit 2
 RESULTS=${VBS_VCAN_RESULTS:-$REPO/out/vcan}
 VNG_VENV=${VBS_VNG_VENV:-$REPO/.venv/vng}
 VNG_VERSION=1.42
 PY=$REPO/.venv/bin/python
 DEBS=(qemu-system-x86 linux-image-amd64 busybox-static iproute2 kmod file)
+if [ "${VBS_VCAN_CHECK_SETTINGS:-}" = 1 ]; then
+  printf 'VBS_VCAN_TIMEOUT=%s VBS_VCAN_RESULTS=%q VBS_VNG_VENV=%q\n' "$TIMEOUT" "$RESULTS" "$VNG_VENV"
+  exit 0
+fi
 
 stage_t0=$(date +%s.%N)
 log() { printf '[vcan-stage +%5.1fs] %s\n' "$(elapsed "$stage_t0")" "$*"; }
