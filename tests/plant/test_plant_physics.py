@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -20,6 +21,30 @@ from hil.units import celsius_to_kelvin, ft_to_m, lbf_to_n, n_to_lbf
 T_K = celsius_to_kelvin(20.0)
 RHO = 1025.0
 P_20FT = gas.ambient_pressure_pa(ft_to_m(20.0), RHO)
+#: One float64 rounding's relative error at most (round to nearest: half the machine epsilon).
+UNIT_ROUNDOFF = sys.float_info.epsilon / 2
+#: Roundings per integration step that move air between the accounts: chamber + filled,
+#: - vented; cylinder - filled; vented + vented; on a spill, spilled + chamber, - cap. The
+#: amounts themselves cancel exactly (one float leaves one account and enters another), and
+#: every rounded result is at most the total air mass M (the accounts are >= 0 and add up to M),
+#: so each rounding moves at most UNIT_ROUNDOFF·M out of thin air.
+ROUNDINGS_PER_STEP = 6
+#: total_air_kg adds four accounts: three roundings, once before and once after.
+ROUNDINGS_PER_TOTAL = 3
+
+
+def conservation_rel_tol(steps: int) -> float:
+    """Worst-case relative drift of ``total_air_kg`` after ``steps`` integration steps:
+    (ROUNDINGS_PER_STEP·steps + 2·ROUNDINGS_PER_TOTAL)·u. A leak of one 1 ms step's fill
+    (~5e-6 kg of ~2.8 kg, 2e-6) is millions of times larger than this for any run here."""
+    return (ROUNDINGS_PER_STEP * steps + 2 * ROUNDINGS_PER_TOTAL) * UNIT_ROUNDOFF
+
+
+def integration_steps(model: PlantModel, durations_s) -> int:
+    """An upper bound on the steps ``model.step`` takes for these intervals: a closed form is
+    one step, else ``ceil(dt / max_step_s)`` substeps."""
+    h = model.profile.integration.max_step_s
+    return sum(max(1, math.ceil(dt / h)) for dt in durations_s if dt > 0.0)
 
 
 def with_fields(profile, **sections):
@@ -57,6 +82,9 @@ def test_default_rates_are_six_lbf_per_second_at_20_ft():
     start = model.initial_state()
     after = model.step(start, True, False, 1.0)
     drop = n_to_lbf(model.observe(start).reaction_force_n - model.observe(after).reaction_force_n)
+    # The rates are defined at 20 ft, where the vehicle starts: 6.0 up to the roundings of two
+    # ~60 lbf forces and their difference (~1e-14 of 6 lbf); 1e-9 still catches any slip of
+    # units or depth (>= 1e-3).
     assert drop == pytest.approx(6.0, rel=1e-9)
 
 
@@ -111,7 +139,7 @@ def test_substepped_depth_change_matches_closed_form():
     state = start
     for _ in range(50):
         state = model.step(state, True, False, 0.1)
-    assert state.t_s == pytest.approx(5.0, abs=1e-9)
+    assert state.t_s == pytest.approx(5.0, abs=1e-9)  # 50 sums of 0.1 s: ~50·u·5 s, 3e-14
     mass = start.chamber_air_kg + model.fill_mass_flow_kg_per_s * 5.0
     pressure = gas.ambient_pressure_pa(6.096 + (12.0 - 6.096) * 0.25, RHO)
     expected = n_to_lbf(model.wet_weight_n - RHO * 9.80665 * gas.gas_volume_m3(mass, pressure, T_K))
@@ -127,9 +155,10 @@ def test_boyle_law_on_a_depth_change():
         state = model.step(state, False, False, 0.1)
     after = model.observe(state)
     assert after.depth_m == pytest.approx(20.0)
-    # P·V is constant for the same air at the same temperature.
+    # P·V is constant for the same air at the same temperature: with no valve open the mass is
+    # untouched, and each side is fl(fl(fl(m·R)·T)/P)·P, four roundings.
     assert after.chamber_volume_m3 * after.ambient_pressure_pa == pytest.approx(
-        before.chamber_volume_m3 * before.ambient_pressure_pa, rel=1e-12
+        before.chamber_volume_m3 * before.ambient_pressure_pa, rel=2 * 4 * UNIT_ROUNDOFF
     )
     assert after.chamber_volume_m3 < before.chamber_volume_m3
     assert after.reaction_force_n > before.reaction_force_n  # compressed air lifts less
@@ -144,9 +173,11 @@ def test_ascent_expands_the_air_and_spills_what_does_not_fit():
     for _ in range(100):
         state = model.step(state, False, False, 0.1)
     out = model.observe(state)
+    # V = m·R·T/P of the mass just capped to P·V_max/(R·T): a handful of roundings, far inside.
     assert out.chamber_volume_m3 == pytest.approx(0.030, rel=1e-9)
     assert state.spilled_air_kg > 0
-    assert state.total_air_kg == pytest.approx(total, rel=1e-12)
+    steps = integration_steps(model, [0.1] * 100)  # the depth changes: 1 ms substeps
+    assert state.total_air_kg == pytest.approx(total, rel=conservation_rel_tol(steps))
 
 
 def test_lift_off_is_reported_not_a_negative_force():
@@ -198,6 +229,7 @@ def test_regulated_fill_holds_its_rate_then_falls_with_the_cylinder():
         before = state.chamber_air_kg
         state = model.step(state, True, False, 0.1)
         rates.append((state.chamber_air_kg - before) / 0.1)
+    # A 0.5 g step out of ~25 g of air: the difference loses ~50u (~6e-15) to cancellation.
     assert rates[0] == pytest.approx(model.fill_mass_flow_kg_per_s, rel=1e-9)
     assert rates[-1] < 0.5 * rates[0]  # the regulator ran out of pressure
     assert all(b <= a + 1e-15 for a, b in itertools.pairwise(rates))
@@ -213,7 +245,13 @@ def test_unregulated_cylinder_drains_exponentially_while_choked():
         state = model.step(state, True, False, 0.1)
     decay = (gas.CHOKED_FLOW_COEFFICIENT * model.fill_area_m2 * gas.R_AIR_J_PER_KG_K
              * math.sqrt(T_K) / model.cylinder_m3)
-    assert state.cylinder_air_kg == pytest.approx(m0 * math.exp(-decay * 10.0), rel=1e-12)
+    # 100 closed-form steps, each m·exp(-k·dt): the argument's rounding (k·dt·u, k·dt < 1), exp
+    # (within 1 ulp, 2u) and the product; cylinder - (cylinder - end) is exact (Sterbenz).
+    # The reference m0·exp(-k·10) adds the same, once.
+    per_step = 1 + 2 + 1
+    assert state.cylinder_air_kg == pytest.approx(
+        m0 * math.exp(-decay * 10.0), rel=(100 + 1) * per_step * UNIT_ROUNDOFF + 10 * decay
+        * UNIT_ROUNDOFF)
 
 
 def test_gas_head_vent_matches_its_closed_form():
@@ -222,7 +260,9 @@ def test_gas_head_vent_matches_its_closed_form():
     m0 = state.chamber_air_kg
     state = model.step(state, False, True, 1.5)
     root = math.sqrt(m0) - 0.5 * model.vent_head_k * 1.5
-    assert state.chamber_air_kg == pytest.approx(root * root, rel=1e-12)
+    # The model computes the same root bit for bit; then vented = m0 - root², chamber =
+    # m0 - vented: two roundings of at most u·m0 each.
+    assert state.chamber_air_kg == pytest.approx(root * root, abs=2 * UNIT_ROUNDOFF * m0)
     # At the reference volume the rate is the profile's 6 lbf/s.
     ref = gas.gas_mass_kg(0.0133, P_20FT, T_K)
     assert model.vent_head_k * math.sqrt(ref) == pytest.approx(model.vent_mass_flow_kg_per_s)
@@ -247,4 +287,7 @@ def test_air_is_conserved(name, sequence):
         state = model.step(state, fill, vent, dt)
         assert state.chamber_air_kg >= 0.0
         assert state.cylinder_air_kg >= 0.0
-    assert state.total_air_kg == pytest.approx(total, rel=1e-12)
+    # Not a fixed 1e-12: 40 intervals of up to 3 s in 1 ms substeps are up to 120 000 steps,
+    # whose roundings may add up to 8e-11 (a counterexample drifted 2.8e-12 in a fresh clone).
+    steps = integration_steps(model, [dt for _, _, dt in sequence])
+    assert state.total_air_kg == pytest.approx(total, rel=conservation_rel_tol(steps))

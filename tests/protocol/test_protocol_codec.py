@@ -81,6 +81,8 @@ def _assert_same(decoded, frame):
     for name in frame.__dataclass_fields__:
         got, want = getattr(decoded, name), getattr(frame, name)
         if isinstance(want, float):
+            # raw/100 against raw·0.01: each within u·|v| of the truth, |v| < 2**23/100, so at
+            # most 2·u·83886 = 1.9e-11 apart; 1e-9 is that with room, and 1e-7 below 1 LSB.
             assert got == pytest.approx(want, abs=1e-9), name
         else:
             assert got == want and type(got) is type(want), name
