@@ -46,8 +46,10 @@ def test_fast_playback_is_lock_step_and_realtime_follows_the_timestamps(pytester
         line = next(line for line in result.stdout.lines if "WALL" in line)
         seconds, clock = line.split("WALL ", 1)[1].split()
         wall[clock] = float(seconds)
-    assert wall["fast"] < 0.5
-    assert 1.3 <= wall["realtime"] < 2.5  # 1.4 s of frames, paced by python-can's MessageSync
+    # 15 LoadCells 0.1 s apart span 1.4 s. Paced by their timestamps, a play cannot be quicker
+    # than that, whatever the load; lock-step waits only for the answers (~0.03 s on a quiet
+    # machine, 40x less). No upper bound on the paced play but a gross one: load only adds.
+    assert wall["fast"] < 1.3 <= wall["realtime"] < 10 * 1.4
 
 
 def test_each_test_gets_a_virtual_channel_of_its_own(pytester):

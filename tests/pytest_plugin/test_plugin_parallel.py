@@ -32,7 +32,7 @@ def test_fast_runs_spread_over_workers_each_on_its_own_channel(pytester):
 def test_tests_on_a_shared_interface_take_turns(pytester):
     # --dist each: both workers run the test at the same moment, on the same interface.
     pytester.makeconftest("""
-        import time
+        import os, time
 
         import pytest
 
@@ -40,15 +40,20 @@ def test_tests_on_a_shared_interface_take_turns(pytester):
 
         def pytest_runtest_setup(item):
             item.stash[ARRIVED] = time.time()  # before the fixtures: before the lock
+            open(f"arrived-{os.environ['PYTEST_XDIST_WORKER']}", "w").close()
     """)
     pytester.makepyfile("""
-        import json, os, time
+        import glob, json, os, time
 
         from conftest import ARRIVED
 
         def test_hold_the_interface(hil_bus, request):
             start = time.time()
-            time.sleep(0.6)
+            # Hold the interface until the other worker has arrived too (it then waits for
+            # the lock), however late a loaded machine starts it: the two really contend.
+            while len(glob.glob("arrived-*")) < 2 and time.time() < start + 60:
+                time.sleep(0.01)
+            time.sleep(0.2)
             end = time.time()
             name = os.environ["PYTEST_XDIST_WORKER"]
             with open(f"{name}.json", "w") as f:
@@ -59,7 +64,7 @@ def test_tests_on_a_shared_interface_take_turns(pytester):
     result.assert_outcomes(passed=2)
     a, b = sorted((json.loads(p.read_text()) for p in pytester.path.glob("gw*.json")),
                   key=lambda t: t["start"])
-    assert abs(a["arrived"] - b["arrived"]) < 0.4, "the two did not run at the same time"
+    assert b["arrived"] < a["end"], "the second did not arrive while the first held it"
     assert b["start"] >= a["end"], "both held the interface at once"
     assert lock_path("serial:loop://").name == "vbs-hil-serial-loop.lock"
     assert lock_path("serial:loop://").exists()

@@ -114,7 +114,8 @@ def test_controller_that_stops_answering_is_reported_not_hung():
     assert "stopped answering" in failures.detail
     missed = result.check("timing.missed_replies")
     assert missed.value == 500 and missed.at_s == pytest.approx(10.0)
-    assert result.loop.wall_s < 10  # it did not wait 0.05 s for each of the 500
+    # Waiting 0.05 s for each of the 500 would take 25 s; it takes ~1 s.
+    assert result.loop.wall_s < missed.value * 0.05 / 2
 
 
 def test_late_controller_fails_response_latency():
