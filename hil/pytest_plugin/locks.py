@@ -168,6 +168,8 @@ def _read_record(fd: int) -> dict[str, str]:
 
 def _flock_holders(info: os.stat_result) -> list[int]:
     """PIDs that hold a lock on this file according to Linux's ``/proc/locks`` (else [])."""
+    if not hasattr(os, "major"):  # Windows: no device numbers, no /proc
+        return []
     wanted = f"{os.major(info.st_dev):02x}:{os.minor(info.st_dev):02x}:{info.st_ino}"
     pids = []
     with contextlib.suppress(OSError), open("/proc/locks", encoding="ascii",
@@ -202,8 +204,8 @@ def describe_holder(fd: int) -> str:
         return text + f", since {record.get('since', '?')}" + ("" if pids else " (as recorded)")
     if pids:
         pid = pids[0]
-        return (f"user {_proc_user(pid) or '?'}, PID {pid}, since an unknown time (its lock "
-                f"file belongs to {_user_name(info.st_uid)}, so it could not record itself)")
+        return (f"user {_proc_user(pid) or '?'}, PID {pid}, since an unknown time (no record "
+                f"of its own in the lock file, which belongs to {_user_name(info.st_uid)})")
     return "a process that left no record (owner of the lock file: " \
         f"{_user_name(info.st_uid)})"
 
