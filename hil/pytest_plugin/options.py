@@ -15,8 +15,8 @@ option              ini                meaning
 ``--hil-seed``      ``hil_seed``       the session's noise seed (a test's ``seed=k`` adds k)
 ``--hil-out``       ``hil_out``        keep every test's artefacts under this folder
 ``--hil-dashboard`` ``hil_dashboard``  show the live dashboard while a run goes
-``--hil-lock-       ``hil_lock_        how long to wait for a shared interface that another
-timeout``           timeout``          session holds before the test errors (default 600 s)
+``--hil-lock-timeout``  ``hil_lock_timeout``  seconds to wait for a shared interface
+                                       another session holds, then error (default 600)
 ==================  =================  =========================================================
 """
 
