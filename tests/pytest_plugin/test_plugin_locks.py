@@ -190,6 +190,10 @@ def test_a_bad_lock_timeout_stops_the_session(pytester):
     result = run(pytester, "--hil-lock-timeout", "-3")
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     result.stderr.fnmatch_lines(["*--hil-lock-timeout / hil_lock_timeout: got '-3'; expected *"])
+    pytester.makeini("[pytest]\nhil_lock_timeout = soon\n")
+    result = run(pytester)
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines(["*hil_lock_timeout: got 'soon'; expected *"])
 
 
 # -- run folders ---------------------------------------------------------------------------
