@@ -8,16 +8,25 @@ With ``--slcan-pty`` the first line on stdout is ``slcan device: PATH`` (flushed
 process to read; open it with ``slcan:PATH``. Every run then prints ``firmware-stub ready``
 once it serves the bus. Logs go to stderr. SIGINT and SIGTERM stop it cleanly (exit 0); bad
 options exit 2 and a bus that cannot be opened exits 1, each with a one-line reason.
+
+``--parent PID`` ties the stub's life to the process that started it (the bench does so): a stub
+that outlived its bench would answer the next run's LoadCell frames and make a run with no
+controller of its own pass. On Linux the kernel kills the stub the moment PID dies
+(``PR_SET_PDEATHSIG``); on every OS the stub also stops when its standard input, a pipe the
+parent holds open, reaches end of file, which a dying process's pipe does at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
+import os
 import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 
 from firmware_stub.controllers import (
     DEFAULT_FILL_RATE_LBF_PER_S,
@@ -113,7 +122,44 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--log-level", choices=["debug", "info", "warning", "error"], default="warning"
     )
+    parser.add_argument(
+        "--parent", type=_number(1, kind=int), default=None, metavar="PID",
+        help="die with process PID, which started the stub with a pipe on its standard input "
+        "(the bench does this): exit when PID is gone or the pipe closes",
+    )
     return parser
+
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """Have the kernel SIGKILL this process when ``parent_pid``, its parent, dies (Linux).
+
+    Returns False if the parent is already gone (then this process must exit by itself): the
+    request only covers a death after it, so the parent is checked once it is in place.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    return os.getppid() == parent_pid
+
+
+def watch_stdin(on_eof: Callable[[], None]) -> threading.Thread:
+    """Call ``on_eof`` when standard input reaches end of file (the parent's end closed)."""
+
+    def main() -> None:
+        with contextlib.suppress(OSError, ValueError):
+            while os.read(sys.stdin.fileno(), 4096):
+                pass
+        on_eof()
+
+    thread = threading.Thread(target=main, name="parent-pipe", daemon=True)
+    thread.start()
+    return thread
 
 
 def _open(args: argparse.Namespace):
@@ -134,6 +180,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(
         level=args.log_level.upper(), format=f"{PROG}: %(levelname)s %(name)s: %(message)s"
     )
+    if args.parent is not None and not die_with_parent(args.parent):
+        print(f"{PROG}: error: parent process {args.parent} is gone; not starting",
+              file=sys.stderr)
+        return EXIT_ERROR
     try:
         bus = _open(args)
     except HilError as error:
@@ -159,6 +209,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             node.stop()
 
         previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        if args.parent is not None:
+            watch_stdin(node.stop)
         print(f"{PROG} ready: {args.controller} controller on {bus.channel_info}", flush=True)
         try:
             node.run()

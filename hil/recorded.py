@@ -32,7 +32,7 @@ from hil.checks.builder import BOOL_COLUMNS, COLUMNS, RecordBuilder
 from hil.errors import ConfigError
 from hil.observer import needs_plant, observe_log
 from hil.protocol import Codec, ControllerStatus, FrameError, ValveCmd, load_codec
-from hil.runner.recorder import REPORT_NAME, TRACE_NAME
+from hil.runner.recorder import INCOMPLETE, REPORT_NAME, TRACE_NAME, file_digest
 
 #: Bus log suffixes python-can reads (``can.LogReader``), in the order a folder is searched.
 BUS_LOG_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db", ".csv")
@@ -48,6 +48,8 @@ class RecordedRun:
         limits: the limit overrides the run was judged with.
         rejected: rejected frames by kind (``bus.rejected_frames``).
         aborted: the run was cut short.
+        incomplete: the record does not cover its scenario (the run did not finish, or its
+            trace is shorter than the scenario): the verdict is then ``incomplete``.
         has_true_force: False when only a bus log was there (no plant state).
         report: ``report.json``, if there was one.
         bus_log: the bus log used, if any.
@@ -59,6 +61,7 @@ class RecordedRun:
     limits: dict[str, float] = field(default_factory=dict)
     rejected: dict[str, int] = field(default_factory=dict)
     aborted: bool = False
+    incomplete: bool = False
     has_true_force: bool = True
     report: dict[str, Any] | None = None
     bus_log: Path | None = None
@@ -66,9 +69,12 @@ class RecordedRun:
 
     def judge(self) -> tuple[list[Measurement], Verdict]:
         """Every check and the verdict, as ``hil run`` computes them."""
+        if self.incomplete and not self.record.samples:
+            return [], verdict([], incomplete=True)  # killed before its first sample
         measurements = judge_record(self.record, self.limits, rejected=self.rejected,
                                     has_true_force=self.has_true_force)
-        return measurements, verdict(measurements, aborted=self.aborted)
+        return measurements, verdict(measurements, aborted=self.aborted,
+                                     incomplete=self.incomplete)
 
 
 def judge_record(
@@ -191,6 +197,39 @@ def _read_report(path: Path) -> dict[str, Any]:
         raise ConfigError(f"not valid JSON: {error}", source=str(path)) from None
 
 
+def verify_files(folder: Path, report: dict[str, Any]) -> None:
+    """Check every file ``report.json`` lists (size and sha256) against the folder.
+
+    Raises:
+        ConfigError: naming the file that is missing or is not the one the run wrote (a bus
+            log or trace from another run, or one changed since): such a folder cannot be judged.
+    """
+    files = report.get("files")
+    if files is None:
+        return
+    source = str(folder / REPORT_NAME)
+    if not isinstance(files, dict):
+        raise ConfigError("'files' is not a table of file name → digest", source=source)
+    for name, expected in files.items():
+        if not isinstance(expected, dict) or name != Path(name).name:
+            raise ConfigError(f"'files.{name}' is not a digest of a file in the run folder",
+                              source=source)
+        path = folder / name
+        if not path.is_file():
+            raise ConfigError(f"{name} is missing: report.json lists it "
+                              f"({expected.get('bytes')} bytes)", source=str(folder))
+        try:
+            actual = file_digest(path)
+        except OSError as error:
+            raise ConfigError(f"cannot read it: {error.strerror}", source=str(path)) from None
+        if (actual["bytes"], actual["sha256"]) != (expected.get("bytes"), expected.get("sha256")):
+            raise ConfigError(
+                f"not the file this run wrote ({actual['bytes']} bytes, sha256 "
+                f"{actual['sha256'][:16]}…; report.json recorded {expected.get('bytes')} bytes, "
+                f"sha256 {str(expected.get('sha256'))[:16]}…): a file from another run, or "
+                "changed since; this folder cannot be judged", source=str(path))
+
+
 def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     """Rebuild the record of the run in ``folder`` (``trace.csv``, ``report.json``, bus log).
 
@@ -210,6 +249,12 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                           source=str(folder))
     notes: list[str] = []
     report = _read_report(report_path) if report_path.exists() else None
+    incomplete = (report or {}).get("verdict") == INCOMPLETE
+    if incomplete:
+        notes.append(f"the run did not finish: {REPORT_NAME} is the one written when it "
+                     "started (it was killed, or is still running); judged on what it recorded")
+    if report is not None and not incomplete:
+        verify_files(folder, report)
     named = ((report or {}).get("bus") or {}).get("log")
     if named and (folder / named).is_file():
         log = folder / named  # the report says which log is the run's
@@ -220,7 +265,9 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         notes.append(f"no {REPORT_NAME} with a 'record' section: the cylinder's air, the "
                      "counter mismatches and the limits are unknown (gas checks are not "
                      "meaningful, counter mismatches counted as 0, default limits)")
-        section = {"clock": "realtime", "sample_period_s": period,
+        clock = (report or {}).get("clock")
+        section = {"clock": clock if clock in ("fast", "realtime") else "realtime",
+                   "sample_period_s": period,
                    "duration_s": rows[-1][0] + period if rows else 0.0,
                    "initial_cylinder_air_kg": math.nan, "final_cylinder_air_kg": math.nan,
                    "initial_buoyancy_lbf": math.nan, "counter_mismatches": 0, "limits": {}}
@@ -249,11 +296,23 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         notes.append("no bus log: valve events are taken from the trace's samples and there "
                      "are no heartbeats (timing.heartbeat_period_max_s fails)")
         builder.valve_events = _events_from_trace(rows)
-    record = builder.build(duration_s)
+    aborted = bool((report or {}).get("aborted", False))
+    # A record shorter than its scenario cannot pass: what it lacks was never judged.
+    scenario_s = (((report or {}).get("scenario") or {}).get("duration_s")
+                  if incomplete else duration_s)
+    if not aborted and isinstance(scenario_s, int | float) and scenario_s > 0:
+        expected = round(scenario_s / builder.sample_period_s)
+        if len(rows) < expected:
+            if not incomplete:
+                notes.append(f"{TRACE_NAME} has {len(rows)} samples where the scenario's "
+                             f"{scenario_s:g} s need {expected}: the record is cut short")
+            incomplete = True
+    record = builder.build(None if incomplete else duration_s)
     return RecordedRun(
-        source=folder, record=record, limits=dict(section.get("limits") or {}),
+        source=folder, record=record,
+        limits=dict(section.get("limits") or (report or {}).get("limits") or {}),
         rejected=dict(((report or {}).get("bus") or {}).get("rejected") or {}),
-        aborted=bool((report or {}).get("aborted", False)), report=report, bus_log=log,
+        aborted=aborted, incomplete=incomplete, report=report, bus_log=log,
         notes=notes)
 
 

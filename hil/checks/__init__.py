@@ -58,12 +58,14 @@ BENCH_SELF_CHECK = "timing.bench_schedule_error_p99_us"
 
 
 class Verdict(StrEnum):
-    """The run's overall outcome (and ``hil run``'s exit code: 0, 1, 2)."""
+    """The run's overall outcome (and the CLI's exit code: 0, 1, 2, 130, 4)."""
 
     PASS = "pass"
     FAIL = "fail"
     INCONCLUSIVE = "inconclusive"
     ABORTED = "aborted"
+    #: The record does not cover its scenario: the run was killed, or its files are cut short.
+    INCOMPLETE = "incomplete"
 
 
 def resolve_limits(
@@ -120,10 +122,15 @@ def evaluate(
     return out
 
 
-def verdict(measurements: list[Measurement], *, aborted: bool = False) -> Verdict:
-    """Aborted if cut short by the user; inconclusive if the bench was late; else pass or fail."""
+def verdict(
+    measurements: list[Measurement], *, aborted: bool = False, incomplete: bool = False
+) -> Verdict:
+    """Aborted if cut short by the user; incomplete if the record does not cover the scenario
+    (a run that was killed); inconclusive if the bench was late; else pass or fail."""
     if aborted:
         return Verdict.ABORTED
+    if incomplete:
+        return Verdict.INCOMPLETE
     failed = {m.name for m in measurements if m.outcome is Outcome.FAIL}
     if BENCH_SELF_CHECK in failed:
         return Verdict.INCONCLUSIVE

@@ -9,14 +9,16 @@ from collections.abc import Sequence
 from hil.errors import HilError
 
 #: Exit codes, shared by every subcommand: 0 pass, 1 fail, 2 inconclusive, 3 usage or setup
-#: error, 130 aborted.
+#: error, 4 incomplete (a recorded run that did not finish), 130 aborted (Ctrl-C; ``hil run``
+#: exits 143 for SIGTERM and 129 for SIGHUP, the shell's 128 + signal).
 EXIT_PASS, EXIT_FAIL, EXIT_INCONCLUSIVE, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3, 130
+EXIT_INCOMPLETE = 4
 
 
 def exit_code(verdict) -> int:
     """The exit code of a verdict (``hil.checks.Verdict``), the same for every subcommand."""
     return {"pass": EXIT_PASS, "fail": EXIT_FAIL, "inconclusive": EXIT_INCONCLUSIVE,
-            "aborted": EXIT_ABORTED}[verdict.value]
+            "aborted": EXIT_ABORTED, "incomplete": EXIT_INCOMPLETE}[verdict.value]
 
 
 class _Parser(argparse.ArgumentParser):

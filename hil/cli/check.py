@@ -5,8 +5,14 @@ the run reported. A bus log alone gives what can be judged from the bus (timing,
 controller's estimate); the checks that need the true plant force or the cylinder's air are listed
 as not judged, with the reason.
 
-Exit codes as ``hil run``'s: 0 pass, 1 fail, 2 inconclusive (the bench missed its schedule, or
-the recorded run was cut short), 3 usage or file error.
+Exit codes as ``hil run``'s: 0 pass, 1 fail, 2 inconclusive (the bench missed its schedule),
+3 usage or file error, 4 incomplete (the run did not finish: its ``report.json`` is still the one
+written when it started, or ``trace.csv`` is shorter than the scenario), 130 aborted (the run
+was stopped with Ctrl-C, SIGTERM or SIGHUP).
+
+``report.json`` holds the size and sha256 of every file the run wrote; a folder whose trace or
+bus log is not the one its report was made with (a file from another run, or changed since) is
+not judged: a one-line error naming the file, exit 3.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from hil.checks import Measurement, Outcome, Verdict, resolve_limits
 from hil.cli import exit_code
 from hil.errors import ConfigError
 from hil.recorded import load, not_judged
+from hil.runner.recorder import INCOMPLETE
 
 
 def parse_limit(text: str) -> tuple[str, float]:
@@ -134,8 +141,12 @@ def _run(args: argparse.Namespace) -> int:
     for note in run.notes:
         console.print(f"[yellow]note[/]: {note}", highlight=False)
     print_checks(console, measurements, outcome, show_estimate=not run.has_true_force)
-    if run.report and not args.limit:
+    # An unfinished run's report.json holds no judgement to compare with.
+    if run.report and not args.limit and run.report.get("verdict") != INCOMPLETE:
         differences = compare_with_report(measurements, run.report)
+        if run.report.get("verdict") != outcome.value:
+            differences.append(f"verdict: {run.report.get('verdict')} in report.json, "
+                               f"{outcome.value} now")
         if differences:
             console.print("[yellow]differs from the run's report.json[/]:", highlight=False)
             for line in differences:
@@ -149,6 +160,6 @@ def _run(args: argparse.Namespace) -> int:
             "source": str(args.path), "verdict": outcome.value,
             "checks": [m.to_dict() for m in measurements], "notes": run.notes,
         }, indent=2, allow_nan=False) + "\n")
-    if not measurements and not run.record.samples:
+    if not measurements and not run.record.samples and not run.incomplete:
         raise ConfigError("nothing to judge: no samples", source=str(args.path))
     return exit_code(outcome)

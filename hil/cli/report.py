@@ -1,6 +1,11 @@
 """``hil report PATH``: the static HTML report (checks and plots) of a run folder, a bus log or a
 sweep's JSON (``hil sweep --json``). It opens in any browser without a network: the images are
-embedded, there is no script and no link out. Needs matplotlib (the ``plot`` extra)."""
+embedded, there is no script and no link out. Needs matplotlib (the ``plot`` extra).
+
+A run folder or bus log is judged again from its files (as ``hil check`` does): the page and the
+line printed carry the verdict judged now, never the one stored in ``report.json``, and the exit
+code is that verdict's, as ``hil check``'s: 0 pass, 1 fail, 2 inconclusive, 3 usage or file
+error, 4 incomplete (the run did not finish), 130 aborted. A sweep's report exits 0."""
 
 from __future__ import annotations
 
@@ -10,8 +15,9 @@ from pathlib import Path
 
 from rich.console import Console
 
+from hil.cli import exit_code
 from hil.errors import ConfigError
-from hil.report import REPORT_HTML, write_run_report, write_sweep_report
+from hil.report import REPORT_HTML, judge_and_write_run_report, write_sweep_report
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -37,7 +43,12 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError("not a sweep's JSON (no 'rows'); for a run, give its folder",
                               source=str(path))
         out = write_sweep_report(sweep, args.out or path.with_suffix(".html"))
-    else:
-        out = write_run_report(path, args.out)
+        console.print(f"report: {out} (open it in a browser; it needs no network)",
+                      highlight=False)
+        return 0
+    out, verdict = judge_and_write_run_report(path, args.out)
     console.print(f"report: {out} (open it in a browser; it needs no network)", highlight=False)
-    return 0
+    colour = {"pass": "green", "fail": "red"}.get(verdict.value, "yellow")
+    console.print(f"verdict: [bold {colour}]{verdict.value}[/] (judged now from {path})",
+                  highlight=False)
+    return exit_code(verdict)

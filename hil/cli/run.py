@@ -1,15 +1,24 @@
 """``hil run``: one scenario against one controller, judged, with report, trace and bus log.
 
 Exit codes: 0 pass, 1 fail, 2 inconclusive (the bench missed its own schedule), 3 usage or setup
-error, 130 aborted with Ctrl-C (the files then hold everything recorded until then).
+error, 4 incomplete (``hil check`` and ``hil report`` of a run that did not finish), 130 aborted
+with Ctrl-C, 143 stopped by SIGTERM, 129 by SIGHUP (the shell's 128 + signal). A stopped run's
+files hold everything recorded until then and its report says ``aborted``; a run that was killed
+(SIGKILL, a power cut) leaves ``report.json`` saying ``incomplete``.
+
+Without ``--out`` every run gets a folder of its own, ``runs/<scenario>-<controller>-<time>``
+(``-2``, ``-3``, ... when two runs start in the same second).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import signal
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from rich.console import Console
@@ -57,7 +66,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     add_run_arguments(parser)
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="folder for report.json, trace.csv and bus.blf "
-                        "(default: runs/<scenario>-<controller>-<time>)")
+                        "(default: a new runs/<scenario>-<controller>-<time>[-N])")
     parser.add_argument("--bus-log", default="bus.blf", metavar="NAME",
                         help="bus log file name; the suffix picks python-can's writer "
                         "(.blf, .asc, .log, .csv, .trc, .mf4)")
@@ -83,8 +92,45 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
 
 
 def _default_out(args: argparse.Namespace) -> Path:
+    """A new folder under ``runs/``, made here so that no other run can take it: two runs
+    started in the same second get ``...-HHMMSS`` and ``...-HHMMSS-2``."""
     stem = Path(args.scenario).stem
-    return Path("runs") / f"{stem}-{args.controller}-{time.strftime('%Y%m%d-%H%M%S')}"
+    base = Path("runs") / f"{stem}-{args.controller}-{time.strftime('%Y%m%d-%H%M%S')}"
+    base.parent.mkdir(parents=True, exist_ok=True)
+    for n in range(1, 1000):
+        candidate = base if n == 1 else base.with_name(f"{base.name}-{n}")
+        try:
+            candidate.mkdir()  # atomic: exactly one process creates a given folder
+        except FileExistsError:
+            continue
+        return candidate
+    raise FileExistsError(f"{base}: 999 folders of that name already")
+
+
+#: The signals that stop a run like Ctrl-C does: the files are closed, the report says
+#: aborted, and ``hil run`` exits with the shell's code for the signal (128 + its number).
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
+                     if hasattr(signal, name))
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: threading.Event) -> Iterator[list[int]]:
+    """While inside, SIGTERM and SIGHUP set ``stop`` (the loop ends at its next sample, as after
+    ``q``); yields the list the signals received are appended to. Main thread only."""
+    received: list[int] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
+    try:
+        yield received
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def print_result(console: Console, result: RunResult) -> None:
@@ -143,6 +189,7 @@ class ProgressLines:
 
 def _run(args: argparse.Namespace) -> int:
     console = Console(stderr=False)
+    made = args.out is None
     out_dir = args.out or _default_out(args)
     options = options_from_args(args, out_dir)
     stop = threading.Event()
@@ -160,14 +207,25 @@ def _run(args: argparse.Namespace) -> int:
         f"hil run: scenario [cyan]{args.scenario}[/], controller [cyan]{args.controller}[/], "
         f"{'fast (simulated time)' if args.fast else 'real time'}, output {out_dir}",
         highlight=False)
-    try:
-        result = run_bench(options, stop=stop, on_loop=view.attach)
-    finally:
-        view.close()
-    print_result(console, result)
-    console.print(f"files: {out_dir}/report.json, trace.csv, {options.bus_log}", highlight=False)
-    from hil.report import report_after_run  # report.html with plots, if matplotlib is there
+    with stop_on_signals(stop) as received:
+        try:
+            result = run_bench(options, stop=stop, on_loop=view.attach)
+        except BaseException:
+            if made:  # a setup error leaves no empty folder of ours behind
+                with contextlib.suppress(OSError):
+                    out_dir.rmdir()
+            raise
+        finally:
+            view.close()
+        print_result(console, result)
+        console.print(f"files: {out_dir}/report.json, trace.csv, {options.bus_log}",
+                      highlight=False)
+        from hil.report import report_after_run  # report.html with plots, if matplotlib is there
 
-    report_after_run(out_dir, console)
+        report_after_run(out_dir, console)
+    if received:
+        name = signal.Signals(received[0]).name
+        console.print(f"hil run: stopped by {name}", highlight=False)
+        return 128 + received[0]
     return exit_code(result.verdict)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from hil.report.html import (
     REPORT_HTML,
+    judge_and_write_run_report,
     report_after_run,
     write_run_report,
     write_sweep_report,
@@ -24,6 +25,7 @@ __all__ = [
     "REPORT_HTML",
     "PlotUnavailableError",
     "have_matplotlib",
+    "judge_and_write_run_report",
     "report_after_run",
     "write_run_report",
     "write_sweep_report",

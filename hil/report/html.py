@@ -13,7 +13,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from hil.checks import Measurement
+from hil.checks import Measurement, Verdict
 from hil.recorded import RecordedRun, load
 from hil.report.plots import (
     PlotUnavailableError,
@@ -22,8 +22,9 @@ from hil.report.plots import (
     have_matplotlib,
     sweep_plot,
 )
+from hil.runner.recorder import HTML_NAME
 
-REPORT_HTML = "report.html"
+REPORT_HTML = HTML_NAME
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2em auto;
@@ -31,7 +32,7 @@ body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; ma
 h1 { font-size: 1.5em; margin-bottom: 0.2em; } h2 { font-size: 1.15em; margin-top: 1.6em; }
 .verdict { padding: 0.1em 0.5em; border-radius: 0.3em; color: white; font-weight: bold; }
 .pass { background: #1a9850; } .fail { background: #d73027; }
-.inconclusive, .aborted { background: #f46d43; }
+.inconclusive, .aborted, .incomplete { background: #f46d43; }
 table { border-collapse: collapse; font-size: 0.9em; }
 th, td { border-bottom: 1px solid #ddd; padding: 0.25em 0.6em; text-align: left;
          vertical-align: top; }
@@ -107,7 +108,8 @@ def run_report_html(run: RecordedRun, measurements: list[Measurement], verdict: 
     kind = controller.get("kind", "?")
     deadband = controller.get("deadband_lbf")
     title = f"vbs-hil run: {name} · {kind}" + (f" · ±{deadband:g} lbf" if deadband else "")
-    checks = report.get("checks") or [m.to_dict() for m in measurements]
+    # The checks as judged now, from the files: a stored report may belong to another moment.
+    checks = [m.to_dict() for m in measurements]
     body = [f"<h1>{_e(title)} <span class=\"verdict {_e(verdict)}\">{_e(verdict)}</span></h1>"]
     if scenario.get("description"):
         body.append(f"<p>{_e(scenario['description'])}</p>")
@@ -163,6 +165,18 @@ def _record_title(run: RecordedRun, verdict: str) -> str:
 def write_run_report(source: str | Path, out: str | Path | None = None) -> Path:
     """Write the HTML report of a run folder (or a bus log) and return its path.
 
+    See :func:`judge_and_write_run_report`.
+    """
+    return judge_and_write_run_report(source, out)[0]
+
+
+def judge_and_write_run_report(
+    source: str | Path, out: str | Path | None = None
+) -> tuple[Path, Verdict]:
+    """Judge a run folder (or a bus log) from its files, write its HTML report, and return the
+    report's path and the verdict judged now (which is the one on the page, never the one
+    stored in ``report.json``).
+
     Args:
         source: a run folder (``trace.csv``, ``report.json``, bus log) or a bus log.
         out: the file to write (default ``DIR/report.html``, or ``LOG.html`` for a log).
@@ -176,7 +190,7 @@ def write_run_report(source: str | Path, out: str | Path | None = None) -> Path:
     source = Path(source)
     run = load(source)
     measurements, verdict = run.judge()
-    verdict_text = (run.report or {}).get("verdict") or verdict.value
+    verdict_text = verdict.value
     title = _record_title(run, verdict_text)
     images = [
         ("error against setpoint (the paper's Figs. 9-12)",
@@ -196,7 +210,7 @@ def write_run_report(source: str | Path, out: str | Path | None = None) -> Path:
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(page, encoding="utf-8")
     tmp.replace(out)
-    return out
+    return out, verdict
 
 
 def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:

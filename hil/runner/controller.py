@@ -123,8 +123,13 @@ class StubProcess(ControllerUnderTest):
     def start(self, timeout_s: float = 20.0) -> None:
         argv = [sys.executable, "-m", "firmware_stub", *self.settings.argv()]
         argv += ["--slcan-pty"] if self.slcan_pty else ["--bus", str(self.bus_spec)]
+        # The stub dies with the bench, however the bench dies (a SIGKILL included): the
+        # kernel kills it when this process is gone (Linux), and it stops when the pipe on its
+        # stdin, whose only writer is this process, closes. An orphaned stub would answer the
+        # next run's frames and make a run with no controller of its own pass.
+        argv += ["--parent", str(os.getpid())]
         self._process = subprocess.Popen(
-            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.PIPE,
         )
         # Read the raw pipe with our own line buffer: the device line and the ready line may
         # come in one read, and a buffered readline() would then leave the selector asleep.
@@ -185,7 +190,7 @@ class StubProcess(ControllerUnderTest):
                 process.wait(timeout=5)
         if not close_pipes:
             return
-        for stream in (process.stdout, process.stderr):
+        for stream in (process.stdin, process.stdout, process.stderr):
             with contextlib.suppress(OSError, ValueError):
                 stream.close()
 

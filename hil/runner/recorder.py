@@ -2,14 +2,28 @@
 
 The bus log is written by python-can's own writers (the file suffix picks one: ``.blf``, ``.asc``,
 ``.log``, ``.csv``, ...), so python-can's readers, ``cantools decode`` and CANoe can read it.
-Everything is flushed and closed in :meth:`Recorder.close`, which the runner calls in a
-``finally``: a Ctrl-C or a dying controller loses nothing recorded until then.
+
+What a run folder promises (``docs/reliability.md``):
+
+- It never shows an earlier run's verdict beside this run's files: when the recorder opens the
+  folder it replaces ``report.json`` by a report whose verdict is ``incomplete`` and removes the
+  earlier ``report.html`` (and the earlier run's bus log, if it had another name). The real
+  report replaces the marker atomically when the run ends, with a digest of every file.
+- What was recorded survives a SIGKILL to within :data:`FLUSH_INTERVAL_S` (plus one sample):
+  the trace and the bus log are handed to the OS at most that long apart, from the loop thread
+  right after a finished sample (the moment furthest from the next deadline), never per frame.
+  Everything is flushed and closed in :meth:`Recorder.close`, which the runner calls in a
+  ``finally``: a Ctrl-C, SIGTERM or a dying controller loses nothing.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import hashlib
 import json
+import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +34,37 @@ from hil.errors import ConfigError
 
 TRACE_NAME = "trace.csv"
 REPORT_NAME = "report.json"
+#: The HTML report ``hil run`` and ``hil report`` write beside the files (``hil.report``).
+HTML_NAME = "report.html"
+#: The longest wall time between two hand-overs of the trace and bus log to the OS.
+FLUSH_INTERVAL_S = 0.5
+#: ``report.json``'s verdict while the run has not finished (and after it was killed).
+INCOMPLETE = "incomplete"
 _BOOL_INDEX = tuple(i for i, name in enumerate(COLUMNS) if name in BOOL_COLUMNS)
 _NAN_INDEX = tuple(COLUMNS.index(name) for name in ("estimate_lbf", "latency_s"))
+
+
+def file_digest(path: str | Path) -> dict[str, Any]:
+    """``{"bytes": size, "sha256": hex}`` of a file, as ``report.json``'s ``files`` holds."""
+    digest = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as handle:
+        while chunk := handle.read(1 << 20):
+            digest.update(chunk)
+            size += len(chunk)
+    return {"bytes": size, "sha256": digest.hexdigest()}
+
+
+def write_json_atomically(path: Path, document: dict[str, Any]) -> None:
+    """Write ``document`` to ``path`` so that a reader (or a kill) never sees half of it."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(document, indent=2, allow_nan=False) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 class Recorder:
@@ -30,9 +73,14 @@ class Recorder:
     Args:
         out_dir: the folder (created if needed).
         bus_log: the bus log's file name; its suffix picks python-can's writer.
+        started: the report to leave in the folder until the run ends (its verdict is set to
+            ``incomplete``); see :func:`hil.runner.run.started_report`.
+        flush_interval_s: the longest wall time between two flushes of the trace and bus log.
     """
 
-    def __init__(self, out_dir: Path, bus_log: str = "bus.blf"):
+    def __init__(self, out_dir: Path, bus_log: str = "bus.blf",
+                 started: dict[str, Any] | None = None,
+                 flush_interval_s: float = FLUSH_INTERVAL_S):
         self.out_dir = Path(out_dir)
         suffix = "".join(Path(bus_log).suffixes[-2:]) if bus_log.endswith(".gz") else (
             Path(bus_log).suffix)
@@ -46,6 +94,13 @@ class Recorder:
             self.trace_path = self.out_dir / TRACE_NAME
             self.bus_log_path = self.out_dir / bus_log
             self.report_path = self.out_dir / REPORT_NAME
+            # The marker goes in before any file of this run: from here on the folder says
+            # "incomplete" until the real report replaces it.
+            earlier = self._earlier_files()
+            write_json_atomically(self.report_path, {**(started or {}), "verdict": INCOMPLETE})
+            for name in earlier:
+                with contextlib.suppress(FileNotFoundError):
+                    (self.out_dir / name).unlink()
             self._trace_file = self.trace_path.open("w", newline="")
         except OSError as error:
             raise ConfigError(f"cannot write the run's files here: {error.strerror}",
@@ -53,7 +108,22 @@ class Recorder:
         self._trace = csv.writer(self._trace_file)
         self._trace.writerow(COLUMNS)
         self._bus_log = can.Logger(str(self.bus_log_path))
+        self._flush_interval_s = flush_interval_s
+        self._flush_at = time.perf_counter() + flush_interval_s
         self._closed = False
+
+    def _earlier_files(self) -> set[str]:
+        """The files of an earlier run in this folder that this run will not overwrite."""
+        names = {HTML_NAME}
+        with contextlib.suppress(OSError, ValueError, AttributeError, TypeError):
+            earlier = json.loads(self.report_path.read_text())
+            names.update(str(n) for n in earlier.get("files") or {})
+            log = (earlier.get("bus") or {}).get("log")
+            if log:
+                names.add(str(log))
+        # Only plain names inside the folder: a report is data, not a list of paths to delete.
+        return {n for n in names if n == Path(n).name and n not in ("", ".", "..")} - {
+            TRACE_NAME, REPORT_NAME, self.bus_log_path.name}
 
     def on_sample(self, row: tuple) -> None:
         """One finished trace row: booleans as 0/1, a value that does not exist as empty."""
@@ -66,10 +136,32 @@ class Recorder:
             if cells[i] != cells[i]:
                 cells[i] = ""
         self._trace.writerow(cells)
+        # A finished sample is the loop's quietest moment (its reply is in, the next deadline
+        # is a period away): flush here, on the wall clock, at most every interval.
+        if time.perf_counter() >= self._flush_at:
+            self.flush()
 
     def on_frame(self, msg: can.Message) -> None:
         """One frame sent or received (its timestamp already in run time)."""
         self._bus_log.on_message_received(msg)
+
+    def flush(self) -> None:
+        """Hand everything recorded so far to the OS (a SIGKILL then loses nothing of it).
+
+        Not an fsync: what must survive is the process dying, which the page cache does.
+        """
+        self._flush_at = time.perf_counter() + self._flush_interval_s
+        self._trace_file.flush()
+        writer = self._bus_log
+        # BLF buffers up to 128 kB of frames before it compresses them into a container (two
+        # minutes of a real-time run); python-can has no public call to close a container
+        # early, so its own method is used where it exists. Text writers only need a flush.
+        close_container = getattr(writer, "_flush", None)
+        if callable(close_container):
+            close_container()
+        file = getattr(writer, "file", None)
+        if file is not None and not file.closed:
+            file.flush()
 
     def close(self) -> None:
         """Flush and close the trace and the bus log; safe to call twice."""
@@ -84,8 +176,11 @@ class Recorder:
             self._trace_file.close()
             self._bus_log.stop()
 
+    def digests(self) -> dict[str, dict[str, Any]]:
+        """Size and sha256 of the trace and the bus log (after :meth:`close`), by file name."""
+        return {p.name: file_digest(p) for p in (self.trace_path, self.bus_log_path)
+                if p.exists()}
+
     def write_report(self, report: dict[str, Any]) -> None:
-        """Write ``report.json`` atomically (a reader never sees half a report)."""
-        tmp = self.report_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
-        tmp.replace(self.report_path)
+        """Replace the marker by the run's ``report.json``, atomically."""
+        write_json_atomically(self.report_path, report)

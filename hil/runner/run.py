@@ -2,7 +2,9 @@
 
 Opens the bus, puts the controller under test on it, runs the closed loop, judges the record and
 writes ``report.json``, ``trace.csv`` and the bus log into the output folder. Whatever happens
-(Ctrl-C, a controller that dies, a bus error) the files hold everything recorded until then.
+(Ctrl-C, SIGTERM, a controller that dies, a bus error) the files hold everything recorded until
+then; until the run has been judged, ``report.json`` says ``incomplete``
+(:mod:`hil.runner.recorder`).
 """
 
 from __future__ import annotations
@@ -178,7 +180,10 @@ def _run(
     on_loop: Callable[[ClosedLoop], None] | None,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
-    recorder = Recorder(options.out_dir, options.bus_log) if options.out_dir else None
+    recorder = Recorder(
+        options.out_dir, options.bus_log,
+        started=started_report(options, scenario, deadband, limits),
+    ) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(
             options.bus, options.controller, settings, codec)
@@ -226,6 +231,7 @@ def _run(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
         result, scheduling, limits)
     if recorder is not None:
+        report["files"] = recorder.digests()
         recorder.write_report(report)
     return RunResult(outcome, measurements, report, result, options.out_dir)
 
@@ -236,6 +242,32 @@ def _versions() -> dict[str, str]:
         with contextlib.suppress(metadata.PackageNotFoundError):
             out[name] = metadata.version(name)
     return out
+
+
+def started_report(
+    options: RunOptions, scenario: Scenario, deadband: float, limits: dict[str, float]
+) -> dict[str, Any]:
+    """The ``report.json`` a run leaves while it runs: what was started, verdict ``incomplete``.
+
+    The run's end replaces it; a folder that still holds it is a run that did not finish.
+    """
+    return {
+        "schema": REPORT_SCHEMA,
+        "verdict": "incomplete",
+        "aborted": False,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "started_unix_s": time.time(),  # run time 0 is a moment later (the bus, the stub)
+        "why": "written when the run started and replaced when it ends: the run did not "
+               "finish (it was killed, or is still running)",
+        "scenario": {"name": scenario.name, "description": scenario.description,
+                     "plant": scenario.plant, "duration_s": scenario.duration_s},
+        "controller": {"kind": options.controller, "deadband_lbf": deadband},
+        "bus": {"spec": options.bus, "log": options.bus_log},
+        "seed": options.seed,
+        "clock": "fast" if options.fast else "realtime",
+        "limits": limits,
+        "pid": os.getpid(),
+    }
 
 
 def build_report(
