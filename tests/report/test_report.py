@@ -60,8 +60,12 @@ def run_folder(tmp_path_factory):
 
 
 def test_hil_report_writes_one_offline_page_with_the_checks_and_both_plots(run_folder, capsys):
-    assert main(["report", str(run_folder)]) == 0
-    assert f"report: {run_folder}/report.html" in capsys.readouterr().out
+    stored = json.loads((run_folder / "report.json").read_text())["verdict"]
+    # The exit code is the verdict's, judged again from the files (MA at ±2.5 fails).
+    assert main(["report", str(run_folder)]) == {"pass": 0, "fail": 1}[stored]
+    printed = capsys.readouterr().out
+    assert f"report: {run_folder}/report.html" in printed
+    assert f"verdict: {stored}" in printed
     page = (run_folder / "report.html").read_text(encoding="utf-8")
     _offline(page)
     images = _images(page)
