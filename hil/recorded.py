@@ -262,9 +262,10 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     rows = read_trace(trace)
     period = _period(rows)
     if section is None:
-        notes.append(f"no {REPORT_NAME} with a 'record' section: the cylinder's air, the "
-                     "counter mismatches and the limits are unknown (gas checks are not "
-                     "meaningful, counter mismatches counted as 0, default limits)")
+        notes.append(("the run's end never wrote " if incomplete else f"no {REPORT_NAME} with ")
+                     + "a 'record' section: the cylinder's air and the counter mismatches are "
+                     "unknown (gas checks are not meaningful, counter mismatches counted as 0"
+                     + (")" if incomplete else ", default limits)"))
         clock = (report or {}).get("clock")
         section = {"clock": clock if clock in ("fast", "realtime") else "realtime",
                    "sample_period_s": period,

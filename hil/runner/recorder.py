@@ -113,17 +113,25 @@ class Recorder:
         self._closed = False
 
     def _earlier_files(self) -> set[str]:
-        """The files of an earlier run in this folder that this run will not overwrite."""
+        """The files of an earlier run in this folder that this run will not overwrite: its
+        ``report.html``, and its bus log under another name when it is provably that run's
+        (its digest matches the earlier report's, or, from before digests, a bus log suffix).
+        A report is data, not a list of files to delete: nothing else is taken from it."""
         names = {HTML_NAME}
         with contextlib.suppress(OSError, ValueError, AttributeError, TypeError):
             earlier = json.loads(self.report_path.read_text())
-            names.update(str(n) for n in earlier.get("files") or {})
-            log = (earlier.get("bus") or {}).get("log")
-            if log:
-                names.add(str(log))
-        # Only plain names inside the folder: a report is data, not a list of paths to delete.
-        return {n for n in names if n == Path(n).name and n not in ("", ".", "..")} - {
-            TRACE_NAME, REPORT_NAME, self.bus_log_path.name}
+            log = str((earlier.get("bus") or {}).get("log") or "")
+            path = self.out_dir / log
+            if not log or log != path.name or log in (TRACE_NAME, REPORT_NAME, HTML_NAME,
+                                                       self.bus_log_path.name):
+                return names
+            digest = (earlier.get("files") or {}).get(log)
+            if digest is not None:
+                if path.is_file() and file_digest(path) == digest:
+                    names.add(log)
+            elif path.suffix.lower() in can.io.logger.MESSAGE_WRITERS:
+                names.add(log)
+        return names
 
     def on_sample(self, row: tuple) -> None:
         """One finished trace row: booleans as 0/1, a value that does not exist as empty."""

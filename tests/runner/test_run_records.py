@@ -266,3 +266,12 @@ def test_run_bench_writes_digests_that_match(tmp_path):
     files = result.report["files"]
     assert files["trace.csv"]["bytes"] == (tmp_path / "trace.csv").stat().st_size
     assert load(tmp_path).judge()[1] is result.verdict
+
+
+def test_an_earlier_runs_bus_log_of_another_name_goes_and_nothing_else(tmp_path):
+    run_bench(RunOptions(duration_s=5, out_dir=tmp_path, bus_log="bus.asc"))
+    (tmp_path / "notes.txt").write_text("the user's own")
+    run_bench(RunOptions(duration_s=5, out_dir=tmp_path))
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "bus.blf", "notes.txt", "report.json", "trace.csv"]
+    assert load(tmp_path).bus_log.name == "bus.blf"
