@@ -24,6 +24,7 @@ import pytest
 from test_cross_process import netns  # noqa: F401  (the private network namespace fixture)
 
 from hil.checks import Verdict
+from hil.cli import main
 from hil.recorded import load
 from hil.runner.recorder import Recorder
 from hil.runner.run import RunOptions, run_bench
@@ -32,10 +33,12 @@ HIL = [sys.executable, "-m", "hil"]
 LOADCELL_ID = 0x100
 
 
-def hil(*argv: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
-    argv = (*argv, "--no-dashboard") if argv[0] == "run" else argv
-    return subprocess.run([*HIL, *argv], capture_output=True, text=True, timeout=timeout,
-                          cwd=cwd)
+def hil_here(capsys, *argv: str) -> tuple[int, str, str]:
+    """``hil ARGV`` in this process (no interpreter start-up): exit code, stdout, stderr."""
+    capsys.readouterr()
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 def start_realtime(out: Path, *extra: str, prefix: tuple[str, ...] = ()) -> subprocess.Popen:
@@ -89,10 +92,13 @@ def alive(pid: int) -> bool:
 # -- run folders and verdicts -----------------------------------------------------------------
 
 
-def test_a_killed_run_leaves_no_earlier_verdict_and_loses_under_a_second(tmp_path):
+def test_a_killed_run_leaves_no_earlier_verdict_and_loses_under_a_second(tmp_path, capsys):
     out = tmp_path / "X"
-    first = hil("run", "--duration", "30", "--out", str(out))
-    assert first.returncode == 0, first.stdout + first.stderr
+    assert run_bench(RunOptions(duration_s=30, out_dir=out)).verdict is Verdict.PASS
+    from hil.report import have_matplotlib, report_after_run
+
+    report_after_run(out)
+    assert (out / "report.html").exists() == have_matplotlib()
     assert json.loads((out / "report.json").read_text())["verdict"] == "pass"
     process = start_realtime(out)
     try:
@@ -114,15 +120,14 @@ def test_a_killed_run_leaves_no_earlier_verdict_and_loses_under_a_second(tmp_pat
     assert run_time_at_kill - loadcells[-1].timestamp < 1.0
     assert len(loadcells) >= len(rows)
 
-    check = hil("check", str(out))
-    assert check.returncode == 4, check.stdout + check.stderr
-    assert "verdict: incomplete" in check.stdout
-    assert "did not finish" in check.stdout
+    code, stdout, stderr = hil_here(capsys, "check", str(out))
+    assert code == 4, stdout + stderr
+    assert "verdict: incomplete" in stdout and "did not finish" in stdout
     pytest.importorskip("matplotlib")
-    report_cli = hil("report", str(out))
-    assert report_cli.returncode == 4, report_cli.stdout + report_cli.stderr
-    assert "verdict: incomplete" in report_cli.stdout
-    assert "incomplete" in (out / "report.html").read_text()
+    code, stdout, stderr = hil_here(capsys, "report", str(out))
+    assert code == 4, stdout + stderr
+    assert "verdict: incomplete" in stdout
+    assert 'class="verdict incomplete"' in (out / "report.html").read_text()
 
 
 def test_the_marker_says_incomplete_until_the_run_is_judged(tmp_path):
@@ -134,36 +139,35 @@ def test_the_marker_says_incomplete_until_the_run_is_judged(tmp_path):
     assert run.judge()[1] is Verdict.INCOMPLETE
 
 
-def test_a_recording_shorter_than_its_scenario_is_incomplete_not_a_pass(tmp_path):
+def test_a_recording_shorter_than_its_scenario_is_incomplete_not_a_pass(tmp_path, capsys):
     out = tmp_path / "run"
-    assert hil("run", "--duration", "30", "--out", str(out)).returncode == 0
+    assert run_bench(RunOptions(duration_s=30, out_dir=out)).verdict is Verdict.PASS
     report = json.loads((out / "report.json").read_text())
     del report["files"]  # a report from before digests: only the length can tell
     (out / "report.json").write_text(json.dumps(report))
     lines = (out / "trace.csv").read_text().splitlines(keepends=True)
     (out / "trace.csv").write_text("".join(lines[: len(lines) // 2]))
-    check = hil("check", str(out))
-    assert check.returncode == 4, check.stdout + check.stderr
-    assert "verdict: incomplete" in check.stdout and "cut short" in check.stdout
+    code, stdout, stderr = hil_here(capsys, "check", str(out))
+    assert code == 4, stdout + stderr
+    assert "verdict: incomplete" in stdout and "cut short" in stdout
     pytest.importorskip("matplotlib")
     # hil report judges now: the stored "pass" is not what it prints.
-    again = hil("report", str(out))
-    assert again.returncode == 4, again.stdout + again.stderr
-    assert "verdict: incomplete" in again.stdout
+    code, stdout, stderr = hil_here(capsys, "report", str(out))
+    assert code == 4, stdout + stderr
+    assert "verdict: incomplete" in stdout
 
 
-def test_another_runs_bus_log_is_refused_naming_the_file(tmp_path):
+def test_another_runs_bus_log_is_refused_naming_the_file(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
-    assert hil("run", "--duration", "30", "--seed", "1", "--out", str(a)).returncode == 0
-    assert hil("run", "--duration", "30", "--seed", "2", "--out", str(b)).returncode == 0
+    run_bench(RunOptions(duration_s=30, seed=1, out_dir=a))
+    run_bench(RunOptions(duration_s=30, seed=2, out_dir=b))
     digests = json.loads((a / "report.json").read_text())["files"]
     assert set(digests) == {"trace.csv", "bus.blf"}
     assert len(digests["bus.blf"]["sha256"]) == 64
     shutil.copy(b / "bus.blf", a / "bus.blf")
-    check = hil("check", str(a))
-    assert check.returncode == 3, check.stdout + check.stderr
-    assert "bus.blf" in check.stderr and "not the file this run wrote" in check.stderr
-    assert "Traceback" not in check.stderr
+    code, stdout, stderr = hil_here(capsys, "check", str(a))
+    assert code == 3, stdout + stderr
+    assert "bus.blf" in stderr and "not the file this run wrote" in stderr
 
 
 def test_default_folders_are_unique_within_one_second(tmp_path, monkeypatch):
@@ -178,7 +182,7 @@ def test_default_folders_are_unique_within_one_second(tmp_path, monkeypatch):
 
 def test_two_runs_started_together_get_folders_of_their_own(tmp_path):
     argv = [*HIL, "run", "--duration", "20", "--no-dashboard"]
-    runs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, text=True)
+    runs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL)
             for _ in range(2)]
     for process in runs:
         assert process.wait(timeout=120) == 0
