@@ -143,7 +143,7 @@ def test_a_recording_shorter_than_its_scenario_is_incomplete_not_a_pass(tmp_path
     out = tmp_path / "run"
     assert run_bench(RunOptions(duration_s=30, out_dir=out)).verdict is Verdict.PASS
     report = json.loads((out / "report.json").read_text())
-    del report["files"]  # a report from before digests: only the length can tell
+    report.pop("files", None)  # a report from before digests: only the length can tell
     (out / "report.json").write_text(json.dumps(report))
     lines = (out / "trace.csv").read_text().splitlines(keepends=True)
     (out / "trace.csv").write_text("".join(lines[: len(lines) // 2]))
