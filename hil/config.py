@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from hil.errors import ConfigError
+from hil.files import read_text
 
 T = TypeVar("T")
 
@@ -191,13 +192,17 @@ def from_table(
     return instance
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning syntax errors and missing files into :class:`ConfigError`."""
+def load_toml(path: str | Path, what: str = "a TOML file") -> dict[str, Any]:
+    """Read a TOML file through :func:`hil.files.read_text` (a regular, capped, UTF-8 file),
+    turning syntax errors into :class:`ConfigError`."""
     path = Path(path)
+    text = read_text(path, what)
+    if not text.strip():
+        raise ConfigError(f"is empty; expected {what} (write at least one key; every key left "
+                          "out keeps its default)", source=str(path))
     try:
-        with path.open("rb") as handle:
-            return tomllib.load(handle)
-    except FileNotFoundError:
-        raise ConfigError("no such file", source=str(path)) from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"not valid TOML: {error}", source=str(path)) from None
+    except RecursionError:
+        raise ConfigError("not valid TOML: nested too deeply", source=str(path)) from None

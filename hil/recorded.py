@@ -16,22 +16,23 @@ not judged, with the reason.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
-import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import can
 import numpy as np
 
 from hil.checks import Measurement, Outcome, RunRecord, Verdict, evaluate, verdict
 from hil.checks.builder import BOOL_COLUMNS, COLUMNS, RecordBuilder
 from hil.errors import ConfigError
-from hil.observer import needs_plant, observe_log
+from hil.files import read_text
+from hil.observer import BusObserver, needs_plant
 from hil.protocol import Codec, ControllerStatus, FrameError, ValveCmd, load_codec
+from hil.replay import log_messages
 from hil.runner.recorder import REPORT_NAME, TRACE_NAME
 
 #: Bus log suffixes python-can reads (``can.LogReader``), in the order a folder is searched.
@@ -113,32 +114,63 @@ def read_trace(path: str | Path) -> list[tuple]:
     """The rows of a ``trace.csv``, as tuples in the order of :data:`COLUMNS`.
 
     Raises:
-        ConfigError: if the file is missing or its header is not the bench's columns.
+        ConfigError: naming the file and line, if the file is missing or no regular file, its
+            header is not the bench's columns, a cell is no number (or a boolean no 0/1), a
+            value other than ``estimate_lbf`` and ``latency_s`` is missing or not finite, or the
+            times do not increase.
     """
     path = Path(path)
-    bools = [name in BOOL_COLUMNS for name in COLUMNS]
+    text = read_text(path, f"a bench trace ({TRACE_NAME})", max_bytes=MAX_TRACE_BYTES)
+    source = str(path)
+    reader = csv.reader(io.StringIO(text, newline=""))
     try:
-        handle = path.open(newline="")
-    except FileNotFoundError:
-        raise ConfigError("no such file", source=str(path)) from None
-    with handle:
-        reader = csv.reader(handle)
         header = next(reader, None)
         if header is None or tuple(header) != COLUMNS:
             raise ConfigError(f"not a bench trace: expected the columns {', '.join(COLUMNS)}; "
-                              f"got {', '.join(header or ['nothing'])}", source=str(path))
+                              f"got {', '.join(header or ['nothing'])}", source=source)
         rows = []
+        last_t = -math.inf
         for line, cells in enumerate(reader, start=2):
             if len(cells) != len(COLUMNS):
                 raise ConfigError(f"line {line}: {len(cells)} cells, expected {len(COLUMNS)}",
-                                  source=str(path))
-            try:
-                rows.append(tuple(
-                    bool(int(c)) if is_bool else (float(c) if c != "" else math.nan)
-                    for c, is_bool in zip(cells, bools, strict=True)))
-            except ValueError as error:
-                raise ConfigError(f"line {line}: {error}", source=str(path)) from None
+                                  source=source)
+            row = tuple(_cell(c, kind, line, name, source)
+                        for c, kind, name in zip(cells, _KINDS, COLUMNS, strict=True))
+            t = row[0]
+            if not t > last_t:
+                raise ConfigError(
+                    f"line {line}: t_s = {t!r} does not come after {last_t!r}; expected "
+                    "increasing sample times (a sorted trace without duplicates)", source=source)
+            last_t = t
+            rows.append(row)
+    except csv.Error as error:
+        raise ConfigError(f"not CSV: {error}", source=source) from None
     return rows
+
+
+#: Per column: "bool" (0/1), "optional" (a number or empty), "number" (a finite number).
+_KINDS = tuple("bool" if name in BOOL_COLUMNS
+               else "optional" if name in ("estimate_lbf", "latency_s") else "number"
+               for name in COLUMNS)
+#: A 7-day run at 10 Hz writes about 1 GB of trace; anything larger is not the bench's.
+MAX_TRACE_BYTES = 2 * 1024**3
+
+
+def _cell(text: str, kind: str, line: int, name: str, source: str) -> float | bool:
+    if kind == "bool":
+        if text not in ("0", "1"):
+            raise ConfigError(f"line {line}: {name} = {text!r}; expected 0 or 1", source=source)
+        return text == "1"
+    if text == "" and kind == "optional":
+        return math.nan
+    try:
+        value = float(text)
+    except ValueError:
+        value = None
+    if value is None or not math.isfinite(value):
+        allowed = "a finite number or empty" if kind == "optional" else "a finite number"
+        raise ConfigError(f"line {line}: {name} = {text!r}; expected {allowed}", source=source)
+    return value
 
 
 def find_bus_log(folder: str | Path) -> Path | None:
@@ -165,30 +197,102 @@ def bus_events(
     events: list[tuple[float, bool, bool]] = []
     beats: list[float] = []
     valves = (False, False)
-    with can.LogReader(str(path)) as reader:
-        for msg in reader:
-            if msg.arbitration_id not in (valve_id, status_id) or msg.is_extended_id \
-                    or msg.is_error_frame or msg.is_remote_frame:
-                continue
-            try:
-                frame = codec.decode(msg)
-            except FrameError:
-                continue
-            t = float(msg.timestamp)
-            if isinstance(frame, ValveCmd):
-                if (frame.fill, frame.vent) != valves or not events:
-                    valves = (frame.fill, frame.vent)
-                    events.append((t, frame.fill, frame.vent))
-            else:
-                beats.append(t)
+    for msg in log_messages(path):
+        if msg.arbitration_id not in (valve_id, status_id) or msg.is_extended_id \
+                or msg.is_error_frame or msg.is_remote_frame:
+            continue
+        try:
+            frame = codec.decode(msg)
+        except FrameError:
+            continue
+        t = float(msg.timestamp)
+        if isinstance(frame, ValveCmd):
+            if (frame.fill, frame.vent) != valves or not events:
+                valves = (frame.fill, frame.vent)
+                events.append((t, frame.fill, frame.vent))
+        else:
+            beats.append(t)
     return events, beats
 
 
 def _read_report(path: Path) -> dict[str, Any]:
+    """``report.json``, checked for the types :func:`load_run` relies on."""
+    text = read_text(path, f"a run's {REPORT_NAME}")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as error:
+        report = json.loads(text, parse_constant=_no_constant)
+    except (json.JSONDecodeError, RecursionError) as error:
         raise ConfigError(f"not valid JSON: {error}", source=str(path)) from None
+    except ValueError as error:
+        raise ConfigError(str(error), source=str(path)) from None
+    check_report_types(report, str(path))
+    return report
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not JSON; expected a number or null")
+
+
+def _expect(value: Any, types: type | tuple[type, ...], what: str, where: str,
+            source: str) -> None:
+    ok = isinstance(value, types) and not (
+        isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)))
+    if not ok:
+        raise ConfigError(f"got {value!r}; expected {what}", source=source, field=where)
+
+
+def check_report_types(report: Any, source: str) -> None:
+    """Refuse a ``report.json`` whose fields have other types than ``hil run`` writes
+    (``"aborted": "false"`` is a string, and ``bool("false")`` is True).
+
+    Raises:
+        ConfigError: naming the file and the field, and the type expected.
+    """
+    _expect(report, dict, "a JSON object (docs/report.md)", "", source)
+    number = (int, float)
+    if "aborted" in report:
+        _expect(report["aborted"], bool, "true or false", "aborted", source)
+    if "verdict" in report:
+        _expect(report["verdict"], str, "a string", "verdict", source)
+    for key in ("bus", "record"):
+        if key in report and report[key] is not None:
+            _expect(report[key], dict, "a JSON object", key, source)
+    bus = report.get("bus") or {}
+    if bus.get("log") is not None:
+        _expect(bus["log"], str, "a file name", "bus.log", source)
+        if Path(bus["log"]).name != bus["log"]:
+            raise ConfigError(f"got {bus['log']!r}; expected a file name inside the run folder",
+                              source=source, field="bus.log")
+    if bus.get("rejected") is not None:
+        _expect(bus["rejected"], dict, "a JSON object of kind: count", "bus.rejected", source)
+        for kind, count in bus["rejected"].items():
+            _expect(count, int, "a whole number", f"bus.rejected.{kind}", source)
+    section = report.get("record")
+    if section is not None:
+        _expect(section.get("clock"), str, "'fast' or 'realtime'", "record.clock", source)
+        if section["clock"] not in ("fast", "realtime"):
+            raise ConfigError(f"got {section['clock']!r}; expected 'fast' or 'realtime'",
+                              source=source, field="record.clock")
+        for key, low in (("sample_period_s", 0.0), ("duration_s", None)):
+            value = section.get(key)
+            _expect(value, number, "a number", f"record.{key}", source)
+            if not math.isfinite(value) or value < 0 or (low is not None and value <= low):
+                raise ConfigError(f"got {value!r}; expected a finite number "
+                                  f"{'>' if low is not None else '>='} 0",
+                                  source=source, field=f"record.{key}")
+        for key in ("initial_cylinder_air_kg", "final_cylinder_air_kg", "initial_buoyancy_lbf"):
+            if section.get(key) is not None:
+                _expect(section[key], number, "a number or null", f"record.{key}", source)
+        _expect(section.get("counter_mismatches", 0), int, "a whole number",
+                "record.counter_mismatches", source)
+        limits = section.get("limits") or {}
+        _expect(limits, dict, "a JSON object of check: bound", "record.limits", source)
+        for name, bound in limits.items():
+            _expect(bound, number, "a number", f"record.limits.{name}", source)
+    failures = report.get("controller_failures", [])
+    _expect(failures, list, "a list", "controller_failures", source)
+    for i, failure in enumerate(failures):
+        _expect(failure, dict, "an object with t_s and how", f"controller_failures[{i}]", source)
+        _expect(failure.get("t_s"), number, "a number", f"controller_failures[{i}].t_s", source)
 
 
 def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
@@ -215,6 +319,9 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         log = folder / named  # the report says which log is the run's
     section = (report or {}).get("record")
     rows = read_trace(trace)
+    if not rows:
+        raise ConfigError("holds no sample (only its header); expected at least one row",
+                          source=str(trace))
     period = _period(rows)
     if section is None:
         notes.append(f"no {REPORT_NAME} with a 'record' section: the cylinder's air, the "
@@ -226,9 +333,9 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                    "initial_buoyancy_lbf": math.nan, "counter_mismatches": 0, "limits": {}}
     try:
         builder = RecordBuilder(section["clock"], float(section["sample_period_s"]),
-                                float(section["initial_cylinder_air_kg"]),
-                                float(section["initial_buoyancy_lbf"]))
-        builder.final_cylinder_air_kg = float(section["final_cylinder_air_kg"])
+                                _nan_if_none(section["initial_cylinder_air_kg"]),
+                                _nan_if_none(section["initial_buoyancy_lbf"]))
+        builder.final_cylinder_air_kg = _nan_if_none(section["final_cylinder_air_kg"])
         builder.counter_mismatches = int(section["counter_mismatches"])
         builder.controller_failures = [
             (float(f["t_s"]), str(f["how"]))
@@ -240,11 +347,7 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
             f"{error}); expected the keys of docs/report.md", source=str(report_path)) from None
     builder.rows = rows
     if log is not None:
-        try:
-            builder.valve_events, builder.heartbeats = bus_events(log, codec)
-        except (OSError, ValueError, EOFError, struct.error) as error:
-            raise ConfigError(f"not a bus log python-can can read: {error}",
-                              source=str(log)) from None
+        builder.valve_events, builder.heartbeats = bus_events(log, codec)
     else:
         notes.append("no bus log: valve events are taken from the trace's samples and there "
                      "are no heartbeats (timing.heartbeat_period_max_s fails)")
@@ -260,13 +363,17 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
 def load_bus_log(path: str | Path, codec: Codec | None = None) -> RecordedRun:
     """What can be known from a bus log alone (no true force, no plant state)."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("no such file", source=str(path))
-    try:
-        observer = observe_log(path, codec)
-    except (ValueError, OSError, NotImplementedError) as error:
-        raise ConfigError(f"python-can cannot read this bus log: {error}",
-                          source=str(path)) from None
+    observer = BusObserver(codec, clock="log", description=str(path))
+    for msg in log_messages(path):
+        observer.on_message_received(msg)
+    observer.finish()
+    if observer.frames == 0:
+        raise ConfigError("holds no CAN frame; expected a bus log of a run", source=str(path))
+    if not observer.builder.rows:
+        raise ConfigError(
+            f"holds {observer.frames} frames but no LoadCell frame after a Setpoint: nothing "
+            "to judge; expected a bus log of a closed loop (the bench's LoadCell and Setpoint "
+            "frames and the controller's ValveCmd)", source=str(path))
     notes = ["only a bus log: the true plant force and the cylinder's air are not on the bus, "
              "so the stability, gas and off-bottom checks are not judged"]
     if observer.before_setpoint:
@@ -282,6 +389,10 @@ def load(path: str | Path, codec: Codec | None = None) -> RecordedRun:
     """A run folder (:func:`load_run`) or a bus log (:func:`load_bus_log`)."""
     path = Path(path)
     return load_run(path, codec) if path.is_dir() else load_bus_log(path, codec)
+
+
+def _nan_if_none(value: float | None) -> float:
+    return math.nan if value is None else float(value)
 
 
 def _period(rows: list[tuple]) -> float:

@@ -8,15 +8,20 @@ and watch what it answers, as the paper played its logged load cell back through
 
 from __future__ import annotations
 
+import math
+import os
+import struct
 import threading
 import time
-from collections.abc import Iterable
+import zlib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 
 from hil.errors import ConfigError
+from hil.files import MAX_LOG_BYTES, check_regular_file
 from hil.protocol import Codec, load_codec
 
 
@@ -59,19 +64,103 @@ def frame_ids(names: Iterable[str], codec: Codec | None = None) -> set[int]:
     return out
 
 
+#: What python-can's readers raise on a corrupt or truncated file (BLF: struct and zlib errors;
+#: the text formats: ValueError, IndexError on a short line, UnicodeDecodeError).
+LOG_READ_ERRORS = (OSError, ValueError, EOFError, IndexError, KeyError, TypeError,
+                   NotImplementedError, struct.error, zlib.error, OverflowError)
+
+
 def read_log(path: str | Path) -> can.io.generic.MessageReader:
     """``can.LogReader`` with errors a user can act on.
 
     Raises:
-        ConfigError: the file is missing or python-can has no reader for its suffix.
+        ConfigError: the file is missing or no regular file (see :mod:`hil.files`), or
+            python-can has no reader for its suffix.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("no such file", source=str(path))
+    path = check_regular_file(path, "a bus log python-can reads", max_bytes=MAX_LOG_BYTES)
     try:
         return can.LogReader(str(path))
-    except (ValueError, NotImplementedError) as error:
-        raise ConfigError(f"python-can cannot read this log: {error}", source=str(path)) from None
+    except LOG_READ_ERRORS as error:
+        raise ConfigError(f"python-can cannot read this log: {_why(error)}",
+                          source=str(path)) from None
+
+
+#: How far back in time a frame of a bus log may be stamped. The bench stamps a ValveCmd with
+#: the moment it took effect, which in fast mode is the modelled latency after its LoadCell
+#: (``--latency-ms``, at most 1000 ms), and may come after later frames in the file.
+MAX_BACKWARD_S = 1.0
+
+
+def log_messages(path: str | Path) -> Iterator[can.Message]:
+    """Every frame of a bus log, checked as it is read.
+
+    Raises:
+        ConfigError: naming the file and the frame, for a file python-can cannot read (corrupt,
+            truncated), a timestamp that is not finite, or one more than
+            :data:`MAX_BACKWARD_S` before a frame already read.
+    """
+    source = str(path)
+    latest = -math.inf
+    index = 0
+    with read_log(path) as reader:
+        frames = iter(reader)
+        while True:
+            try:
+                msg = next(frames)
+            except StopIteration:
+                _check_complete(reader, index, source)
+                return
+            except LOG_READ_ERRORS as error:
+                raise ConfigError(f"python-can cannot read this log after frame {index}: "
+                                  f"{_why(error)}", source=source) from None
+            index += 1
+            t = float(msg.timestamp)
+            if not math.isfinite(t):
+                raise ConfigError(f"frame {index}: timestamp {t!r}; expected a finite time",
+                                  source=source)
+            if t < latest - MAX_BACKWARD_S:
+                raise ConfigError(
+                    f"frame {index}: timestamp {t:.6f} s is {latest - t:.3f} s before a frame "
+                    f"already read; expected frames in time order (within {MAX_BACKWARD_S:g} s)",
+                    source=source)
+            latest = max(latest, t)
+            yield msg
+
+
+def _check_complete(reader: can.io.generic.MessageReader, frames: int, source: str) -> None:
+    """A BLF states its size and frame count in its header when its writer closes it; python-can
+    stops quietly at a truncated container, so compare."""
+    if not isinstance(reader, can.BLFReader):
+        return
+    size = os.stat(source).st_size  # the reader has closed its file at the end
+    if reader.file_size <= _BLF_HEADER_SIZE and not reader.object_count and size > reader.file_size:
+        raise ConfigError("was never closed by its writer (the recording process died?): its "
+                          "header does not say how long it is; expected a complete BLF",
+                          source=source)
+    if reader.file_size != size or reader.object_count != frames:
+        raise ConfigError(
+            f"is truncated or corrupt: its header says {reader.file_size} bytes and "
+            f"{reader.object_count} frames, the file has {size} bytes and {frames} readable "
+            "frames; expected a complete BLF", source=source)
+
+
+_BLF_HEADER_SIZE = 144
+
+
+def count_frames(path: str | Path) -> int:
+    """How many frames a bus log holds, reading it through :func:`log_messages`.
+
+    Raises:
+        ConfigError: as :func:`log_messages`, and for a log without a single frame.
+    """
+    n = sum(1 for _ in log_messages(path))
+    if n == 0:
+        raise ConfigError("holds no CAN frame; expected a bus log with frames", source=str(path))
+    return n
+
+
+def _why(error: BaseException) -> str:
+    return f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
 
 
 def replay(
@@ -98,7 +187,8 @@ def replay(
     stats = ReplayStats()
     start = time.perf_counter()
     first = last = None
-    with read_log(path) as reader:
+    reader = log_messages(path)
+    try:
         selected = _select(reader, ids, error_frames, stats)
         messages = (can.MessageSync(selected, timestamps=True, skip=skip_s) if realtime
                     else can.MessageSync(selected, timestamps=False, gap=gap_s) if gap_s
@@ -119,6 +209,8 @@ def replay(
                 stats.by_id[msg.arbitration_id] = stats.by_id.get(msg.arbitration_id, 0) + 1
         except KeyboardInterrupt:
             stats.stopped = True
+    finally:
+        reader.close()
     stats.wall_s = time.perf_counter() - start
     stats.recorded_s = (last - first) if first is not None else 0.0
     return stats

@@ -37,6 +37,16 @@ ALTERNATIVES = (
     "                                holding nothing but loopback (see docs/protocol.md)"
 )
 
+#: Interfaces that take no bit rate from the spec, and why (a bit rate given is refused, not
+#: silently ignored).
+NO_BITRATE = {
+    "virtual": "is python-can's in-process bus and has no bit rate",
+    "udp_multicast": "sends frames as UDP datagrams and has no bit rate",
+    "socketcan": "takes the bit rate from the network device (ip link set ... bitrate N)",
+}
+#: The fastest CAN bit rate there is: CAN FD's data phase (8 Mbit/s), rounded up.
+MAX_BITRATE = 10_000_000
+
 _INTERFACE_RE = re.compile(r"[A-Za-z][A-Za-z0-9_\-]*")
 _BITRATE_RE = re.compile(r"(\d+(?:\.\d+)?)([kKmM]?)")
 
@@ -97,13 +107,17 @@ def parse_bus_spec(spec: str) -> BusSpec:
             raise _malformed(spec, f"bit rate {rate!r} is not a number like 500000, 500k or 1M")
         factor = {"": 1, "k": 1_000, "m": 1_000_000}[match.group(2).lower()]
         bitrate = round(float(match.group(1)) * factor)
-        if bitrate <= 0:
-            raise _malformed(spec, "the bit rate must be positive")
+        if not 0 < bitrate <= MAX_BITRATE:
+            raise _malformed(spec, f"the bit rate must be > 0 and <= {MAX_BITRATE:_} bit/s "
+                             "(CAN FD's data phase)")
     interface, colon, channel = text.partition(":")
     if not _INTERFACE_RE.fullmatch(interface):
         raise _malformed(spec, f"{interface!r} is not an interface name")
     if colon and not channel:
         raise _malformed(spec, "the channel after ':' is empty")
+    if bitrate is not None and interface.lower() in NO_BITRATE:
+        raise _malformed(spec, f"{interface.lower()} {NO_BITRATE[interface.lower()]}, so "
+                         f"'@{rate}' would be ignored; leave it out")
     return BusSpec(interface=interface.lower(), channel=channel or None, bitrate=bitrate)
 
 

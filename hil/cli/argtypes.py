@@ -37,3 +37,70 @@ def non_negative_int(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
     return value
+
+
+def bounded_float(low: float, high: float, unit: str, *, low_open: bool = True):
+    """argparse type: a finite number in ``(low, high]`` (``[low, high]`` with
+    ``low_open=False``), the range stated in the error. Every physical option has one: a number
+    that passes ``> 0`` can still overflow the physics (``--latency-ms 1e308``)."""
+    low_op = ">" if low_open else ">="
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        inside = (value > low if low_open else value >= low) and value <= high
+        if not (math.isfinite(value) and inside):
+            raise argparse.ArgumentTypeError(
+                f"expected a number {low_op} {low:g} and <= {high:g} {unit}, got {text}")
+        return value
+
+    parse.__name__ = "number"  # argparse names the type in its own messages
+    return parse
+
+
+def bounded_int(low: int, high: int, what: str = ""):
+    """argparse type: a whole number in ``[low, high]``, the range stated in the error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(
+                f"expected a whole number >= {low} and <= {high}{' ' + what if what else ''}, "
+                f"got {text}")
+        return value
+
+    parse.__name__ = "whole number"
+    return parse
+
+
+#: Plausible ranges of the physical options, generous but finite (docs/reliability.md).
+MAX_DURATION_S = 7 * 24 * 3600.0  # a week: the longest a scenario may be
+MAX_LATENCY_MS = 1000.0  # a controller that answers a second late is no closed loop
+MAX_DEADBAND_LBF = 100.0  # the DBC's Deadband_lbf signal: [0, 100] lbf
+MAX_TIMEOUT_S = 3600.0
+
+duration_s = bounded_float(0.0, MAX_DURATION_S, "s")
+latency_ms = bounded_float(0.0, MAX_LATENCY_MS, "ms", low_open=False)
+MIN_DEADBAND_LBF = 0.01  # the DBC's Deadband_lbf resolution: a smaller band is sent as 0
+deadband_lbf = bounded_float(MIN_DEADBAND_LBF, MAX_DEADBAND_LBF,
+                             "lbf (the DBC's Deadband_lbf range and resolution)",
+                             low_open=False)
+seconds = bounded_float(0.0, MAX_TIMEOUT_S, "s", low_open=False)
+seed = bounded_int(0, 2**64 - 1)
+
+
+def bus_log_name(text: str) -> str:
+    """argparse type: a bus log's file name inside ``--out``, with a suffix python-can writes
+    here (``.mf4`` needs asammdf)."""
+    from hil.errors import ConfigError
+    from hil.files import check_bus_log_name
+
+    try:
+        return check_bus_log_name(text)
+    except ConfigError as error:
+        raise argparse.ArgumentTypeError(error.message) from None

@@ -22,6 +22,7 @@ from rich.table import Table
 from hil.checks import Measurement, Outcome, Verdict, resolve_limits
 from hil.cli import exit_code
 from hil.errors import ConfigError
+from hil.files import writable_file
 from hil.recorded import load, not_judged
 
 
@@ -123,6 +124,8 @@ def _run(args: argparse.Namespace) -> int:
     console = Console()
     if not console.is_terminal:
         console = Console(width=120)
+    if args.json:
+        writable_file(args.json, "--json")
     run = load(args.path)
     if args.limit:
         run.limits = {**run.limits, **limits_from(args.limit)}

@@ -18,6 +18,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hil.cli.argtypes import seconds
+
 #: USB VID:PID → (what it is, slcan?).
 USB_ADAPTERS: dict[tuple[int, int], tuple[str, bool]] = {
     (0x16D0, 0x117E): ("CANable (slcan firmware)", True),
@@ -49,8 +51,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "devices", help="CAN interfaces and serial ports here, with the --bus spec for each",
         description=__doc__)
-    parser.add_argument("--timeout", type=float, default=5.0, metavar="S",
-                        help="python-can's detection timeout (default 5 s)")
+    parser.add_argument("--timeout", type=seconds, default=5.0, metavar="S",
+                        help="python-can's detection timeout, 0 to 3600 s (default 5 s)")
     parser.set_defaults(func=_run)
 
 

@@ -18,9 +18,9 @@ from pathlib import Path
 from rich.console import Console
 
 from hil.bus import open_bus
-from hil.cli.argtypes import non_negative_float
+from hil.cli.argtypes import seconds
 from hil.errors import ConfigError
-from hil.replay import frame_ids, replay
+from hil.replay import count_frames, frame_ids, replay
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -42,17 +42,18 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         "(e.g. LoadCell,Setpoint)")
     parser.add_argument("--error-frames", action="store_true",
                         help="also send the log's error frames")
-    parser.add_argument("--skip", type=non_negative_float, default=60.0, metavar="S",
+    parser.add_argument("--skip", type=seconds, default=60.0, metavar="S",
                         help="real time: shorten recorded silences longer than S (default 60)")
-    parser.add_argument("--gap", type=non_negative_float, default=0.0, metavar="S",
+    parser.add_argument("--gap", type=seconds, default=0.0, metavar="S",
                         help="fast: at least S between frames (default 0)")
     parser.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
     console = Console(stderr=False)
-    if not args.log.is_file():
-        raise ConfigError("no such file", source=str(args.log))
+    # The whole log is read once before the bus opens: a corrupt, truncated or empty log is a
+    # setup error (exit 3), not "0 frames replayed".
+    count_frames(args.log)
     ids = frame_ids(args.frames.split(",")) if args.frames else None
     if ids is not None and not ids:
         raise ConfigError(f"got {args.frames!r}; expected DBC message names or IDs, e.g. "

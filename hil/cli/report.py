@@ -11,6 +11,7 @@ from pathlib import Path
 from rich.console import Console
 
 from hil.errors import ConfigError
+from hil.files import read_text, writable_file
 from hil.report import REPORT_HTML, write_run_report, write_sweep_report
 
 
@@ -28,16 +29,42 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     console = Console()
     path: Path = args.path
-    if path.is_file() and path.suffix == ".json":
+    if args.out is not None:
+        writable_file(args.out, "--out")
+    if path.suffix == ".json" and not path.is_dir():
         try:
-            sweep = json.loads(path.read_text())
-        except json.JSONDecodeError as error:
+            sweep = json.loads(read_text(path, "a sweep's JSON (hil sweep --json)"))
+        except (json.JSONDecodeError, RecursionError) as error:
             raise ConfigError(f"not valid JSON: {error}", source=str(path)) from None
         if not isinstance(sweep, dict) or "rows" not in sweep:
             raise ConfigError("not a sweep's JSON (no 'rows'); for a run, give its folder",
                               source=str(path))
-        out = write_sweep_report(sweep, args.out or path.with_suffix(".html"))
+        _check_sweep(sweep, str(path))
+        try:
+            out = write_sweep_report(sweep, args.out or path.with_suffix(".html"))
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as error:
+            # What the rows hold beyond the checked keys is the sweep's own business: a field
+            # of the wrong type is the file's fault, said as such.
+            raise ConfigError(f"not a sweep's JSON as hil sweep --json writes it "
+                              f"({type(error).__name__}: {error})", source=str(path)) from None
     else:
         out = write_run_report(path, args.out)
     console.print(f"report: {out} (open it in a browser; it needs no network)", highlight=False)
     return 0
+
+
+def _check_sweep(sweep: dict, source: str) -> None:
+    """The shape the plots rely on: ``rows`` a list of objects, each naming its controller and
+    deadband."""
+    rows = sweep["rows"]
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError(f"got rows = {str(rows)[:40]!r}; expected a non-empty list of rows "
+                          "(a sweep's JSON from hil sweep --json)", source=source, field="rows")
+    for i, row in enumerate(rows):
+        ok = (isinstance(row, dict) and isinstance(row.get("controller"), str)
+              and isinstance(row.get("deadband_lbf"), int | float)
+              and not isinstance(row.get("deadband_lbf"), bool))
+        if not ok:
+            raise ConfigError("expected an object with controller (a string) and deadband_lbf "
+                              "(a number), as in a sweep's JSON", source=source,
+                              field=f"rows[{i}]")

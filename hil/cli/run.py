@@ -16,7 +16,7 @@ from rich.console import Console
 
 from hil.checks import Outcome
 from hil.cli import exit_code
-from hil.cli.argtypes import non_negative_float, non_negative_int, positive_float
+from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
 from hil.runner.controller import CONTROLLERS
 from hil.runner.loop import ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
@@ -31,8 +31,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--controller", choices=CONTROLLERS, default="kf",
                         help="ma/kf: start the firmware stub; external: one already on the bus")
-    parser.add_argument("--deadband", type=positive_float, metavar="LBF",
-                        help="controller deadband in lbf (default: the scenario's)")
+    parser.add_argument("--deadband", type=deadband_lbf, metavar="LBF",
+                        help="controller deadband in lbf, > 0 and <= 100 (default: the "
+                        "scenario's)")
     clock = parser.add_mutually_exclusive_group()
     clock.add_argument("--fast", dest="fast", action="store_true", default=True,
                        help="simulated time in lock-step with the controller (default)")
@@ -42,12 +43,13 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="interface:channel[@bitrate], e.g. virtual:hil, slcan-pty, "
                         "slcan:/dev/ttyACM0@500000, socketcan:vcan0, udp_multicast:239.74.163.2; "
                         "default: in-process virtual bus (stub) or python-can's configuration")
-    parser.add_argument("--seed", type=non_negative_int, default=0, help="load-cell noise seed")
-    parser.add_argument("--duration", type=positive_float, metavar="S",
-                        help="cut the scenario short after S seconds")
+    parser.add_argument("--seed", type=seed, default=0, help="load-cell noise seed")
+    parser.add_argument("--duration", type=duration_s, metavar="S",
+                        help="cut the scenario short after S seconds (at most a week)")
     parser.add_argument("--plant", metavar="PROFILE", help="plant profile over the scenario's")
-    parser.add_argument("--latency-ms", type=non_negative_float, default=10.0,
-                        help="fast mode: modelled controller latency (default 10 ms)")
+    parser.add_argument("--latency-ms", type=latency_ms, default=10.0,
+                        help="fast mode: modelled controller latency, 0 to 1000 ms "
+                        "(default 10 ms)")
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -58,7 +60,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="folder for report.json, trace.csv and bus.blf "
                         "(default: runs/<scenario>-<controller>-<time>)")
-    parser.add_argument("--bus-log", default="bus.blf", metavar="NAME",
+    parser.add_argument("--bus-log", type=bus_log_name, default="bus.blf", metavar="NAME",
                         help="bus log file name; the suffix picks python-can's writer "
                         "(.blf, .asc, .log, .csv, .trc, .mf4)")
     parser.add_argument("--no-dashboard", dest="dashboard", action="store_false", default=True,

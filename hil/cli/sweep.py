@@ -12,7 +12,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from hil.cli.argtypes import positive_float
+from hil.cli.argtypes import MAX_DEADBAND_LBF, bounded_int, deadband_lbf, duration_s
 from hil.errors import ConfigError
 
 
@@ -20,7 +20,7 @@ def _list_of(kind):
     def parse(text: str) -> list:
         try:
             return [kind(part) for part in text.split(",") if part.strip()]
-        except ValueError:
+        except (ValueError, argparse.ArgumentTypeError):
             raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")\
                 from None
 
@@ -39,16 +39,20 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", type=_list_of(str), default=["ma", "kf"],
                         help="comma-separated controllers (default ma,kf)")
-    parser.add_argument("--deadband", type=_list_of(float), default=[7.0, 5.0, 2.5, 1.25],
-                        help="comma-separated deadbands in lbf (default 7,5,2.5,1.25)")
-    parser.add_argument("--seeds", type=int, default=3, help="seeds per case (default 3)")
+    parser.add_argument("--deadband", type=_list_of(deadband_lbf),
+                        default=[7.0, 5.0, 2.5, 1.25],
+                        help=f"comma-separated deadbands in lbf, each > 0 and <= "
+                        f"{MAX_DEADBAND_LBF:g} (default 7,5,2.5,1.25)")
+    parser.add_argument("--seeds", type=bounded_int(1, 1000), default=3,
+                        help="seeds per case, 1 to 1000 (default 3)")
     parser.add_argument("--scenario", default="paper-step")
-    parser.add_argument("--duration", type=positive_float, metavar="S")
+    parser.add_argument("--duration", type=duration_s, metavar="S")
     # A sweep always runs in simulated time (lock-step is what makes it fast and reproducible);
     # --fast is accepted so the command reads like hil run's.
     parser.add_argument("--fast", action="store_true", default=True,
                         help="simulated time: the only clock a sweep runs in (the default)")
-    parser.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    parser.add_argument("--workers", type=bounded_int(1, 256),
+                        help="worker processes, 1 to 256 (default: one per core)")
 
 
 def render_table(sweep: dict[str, Any], wall_s: float) -> Table:

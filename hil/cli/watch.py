@@ -23,8 +23,10 @@ from rich.console import Console
 from hil.bus import open_bus
 from hil.checks import verdict
 from hil.cli import exit_code
-from hil.cli.argtypes import positive_float
+from hil.cli.argtypes import duration_s
 from hil.cli.check import add_limit_argument, limits_from, print_checks
+from hil.errors import ConfigError
+from hil.files import check_bus_log_name
 from hil.observer import BusObserver
 from hil.recorded import judge_record
 
@@ -37,7 +39,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         help="interface:channel[@bitrate], e.g. socketcan:can0, "
                         "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2 "
                         "(default: python-can's configuration); `hil devices` lists them")
-    parser.add_argument("--duration", type=positive_float, metavar="S",
+    parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="stop after S seconds (default: until q or Ctrl-C)")
     parser.add_argument("--log", type=Path, metavar="FILE",
                         help="also record what is seen (the suffix picks python-can's writer); "
@@ -80,11 +82,20 @@ def _run(args: argparse.Namespace) -> int:
     console = Console()
     limits = limits_from(args.limit)
     spec = args.bus or "python-can configuration"
+    if args.log:  # found before the bus opens: a log python-can cannot write, or no folder
+        check_bus_log_name(args.log.name)
+        if not args.log.parent.is_dir():
+            raise ConfigError("no such folder; expected an existing folder for the log",
+                              source=str(args.log.parent), field="--log")
     bus = open_bus(args.bus)
     observer = BusObserver(description=spec)
     observer.limits = limits
     listeners: list[can.Listener] = [observer]
-    logger = can.Logger(str(args.log)) if args.log else None
+    try:
+        logger = can.Logger(str(args.log)) if args.log else None
+    except (OSError, ValueError, ImportError) as error:
+        bus.shutdown()
+        raise ConfigError(f"cannot write the log: {error}", source=str(args.log)) from None
     if logger is not None:
         listeners.append(logger)
     stop = threading.Event()

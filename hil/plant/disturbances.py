@@ -12,6 +12,12 @@ from dataclasses import dataclass
 from hil.config import spec
 from hil.errors import ConfigError
 
+#: Plausible bounds, generous but finite: a week of mission, the Challenger Deep, and a payload
+#: change as large as the largest wet weight a plant profile accepts.
+MAX_TIME_S = 7 * 24 * 3600.0
+MAX_DEPTH_M = 11_000.0
+MAX_PAYLOAD_LBF = 10_000.0
+
 
 @dataclass(frozen=True)
 class Disturbances:
@@ -30,9 +36,10 @@ class Disturbances:
     def validate(self) -> None:
         times = [t for t, _ in self.depth_profile_m]
         for i, (t_s, depth_m) in enumerate(self.depth_profile_m):
-            if t_s < 0.0 or depth_m < 0.0:
+            if not (0.0 <= t_s <= MAX_TIME_S and 0.0 <= depth_m <= MAX_DEPTH_M):
                 raise ConfigError(
-                    f"got ({t_s:g}, {depth_m:g}); expected t_s >= 0 and depth_m >= 0",
+                    f"got ({t_s:g}, {depth_m:g}); expected 0 <= t_s <= {MAX_TIME_S:g} and "
+                    f"0 <= depth_m <= {MAX_DEPTH_M:g} (the deepest ocean)",
                     field=f"depth_profile_m[{i}]",
                 )
             if i and t_s <= times[i - 1]:
@@ -41,10 +48,12 @@ class Disturbances:
                     "increasing times",
                     field=f"depth_profile_m[{i}]",
                 )
-        for i, (t_s, _) in enumerate(self.payload_changes_lbf):
-            if t_s < 0.0:
-                raise ConfigError(f"got t_s = {t_s:g}; expected >= 0",
-                                  field=f"payload_changes_lbf[{i}]")
+        for i, (t_s, delta_lbf) in enumerate(self.payload_changes_lbf):
+            if not (0.0 <= t_s <= MAX_TIME_S and abs(delta_lbf) <= MAX_PAYLOAD_LBF):
+                raise ConfigError(
+                    f"got ({t_s:g}, {delta_lbf:g}); expected 0 <= t_s <= {MAX_TIME_S:g} and "
+                    f"-{MAX_PAYLOAD_LBF:g} <= delta_wet_weight_lbf <= {MAX_PAYLOAD_LBF:g}",
+                    field=f"payload_changes_lbf[{i}]")
 
     @property
     def has_depth_profile(self) -> bool:

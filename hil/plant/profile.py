@@ -31,7 +31,8 @@ class VehicleProfile:
     """The vehicle apart from the chamber's air."""
 
     wet_weight_lbf: float = spec(
-        60.0, gt=0.0, doc="weight in water with an empty chamber: the reaction force at empty"
+        60.0, gt=0.0, le=10_000.0,
+        doc="weight in water with an empty chamber: the reaction force at empty"
     )
 
 
@@ -39,8 +40,10 @@ class VehicleProfile:
 class ChamberProfile:
     """The open-bottom air ballast chamber."""
 
-    volume_max_l: float = spec(30.0, gt=0.0, doc="air beyond this spills out of the bottom")
-    initial_volume_l: float = spec(6.64, ge=0.0, doc="air volume at the start, at initial depth")
+    volume_max_l: float = spec(
+        30.0, gt=0.0, le=10_000.0, doc="air beyond this spills out of the bottom")
+    initial_volume_l: float = spec(
+        6.64, ge=0.0, le=10_000.0, doc="air volume at the start, at initial depth")
 
     def validate(self) -> None:
         if self.initial_volume_l > self.volume_max_l:
@@ -55,8 +58,8 @@ class ChamberProfile:
 class CylinderProfile:
     """The compressed-air supply (default: an AL80 scuba cylinder)."""
 
-    water_volume_l: float = spec(11.1, gt=0.0)
-    initial_pressure_bar: float = spec(207.0, gt=0.0, doc="absolute")
+    water_volume_l: float = spec(11.1, gt=0.0, le=1000.0)
+    initial_pressure_bar: float = spec(207.0, gt=0.0, le=1000.0, doc="absolute")
 
 
 @dataclass(frozen=True)
@@ -74,9 +77,10 @@ class FillProfile:
         doc="constant mass flow (the paper); choked orifice behind a first-stage regulator; "
         "orifice fed straight from the cylinder",
     )
-    rate_lbf_per_s: float = spec(6.0, gt=0.0)
-    reference_depth_m: float = spec(6.096, ge=0.0)
-    regulator_pressure_bar: float = spec(9.5, gt=0.0, doc="intermediate pressure above ambient")
+    rate_lbf_per_s: float = spec(6.0, gt=0.0, le=1000.0)
+    reference_depth_m: float = spec(6.096, ge=0.0, le=11_000.0)
+    regulator_pressure_bar: float = spec(
+        9.5, gt=0.0, le=1000.0, doc="intermediate pressure above ambient")
 
 
 @dataclass(frozen=True)
@@ -84,9 +88,11 @@ class VentProfile:
     """The vent valve: constant mass flow (the paper) or flow driven by the gas-column head."""
 
     model: str = spec("constant", choices=("constant", "gas_head"))
-    rate_lbf_per_s: float = spec(6.0, gt=0.0, doc="at reference_depth_m and reference_volume_l")
-    reference_depth_m: float = spec(6.096, ge=0.0)
-    reference_volume_l: float = spec(13.3, gt=0.0, doc="gas_head only: chamber volume of the rate")
+    rate_lbf_per_s: float = spec(6.0, gt=0.0, le=1000.0,
+                                 doc="at reference_depth_m and reference_volume_l")
+    reference_depth_m: float = spec(6.096, ge=0.0, le=11_000.0)
+    reference_volume_l: float = spec(
+        13.3, gt=0.0, le=10_000.0, doc="gas_head only: chamber volume of the rate")
 
 
 @dataclass(frozen=True)
@@ -147,6 +153,6 @@ def load_plant_profile(name_or_path: str | Path = "paper") -> PlantProfile:
                 "or a path to a .toml file"
             )
         path = candidate
-    table = load_toml(path)
+    table = load_toml(path, "a plant profile (.toml)")
     table.setdefault("name", path.stem)
     return from_table(PlantProfile, table, source=str(path))

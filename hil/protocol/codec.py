@@ -24,7 +24,8 @@ from pathlib import Path
 import can
 import cantools
 
-from hil.errors import ProtocolError
+from hil.errors import ConfigError, ProtocolError
+from hil.files import read_text
 from hil.paths import dbc_path
 from hil.protocol.crc import XOR_OUT, crc8_update, id_register
 from hil.protocol.frames import ENUMS, FRAME_TYPES, Frame
@@ -401,9 +402,11 @@ class Codec:
 @functools.lru_cache(maxsize=8)
 def _load(path: Path) -> Codec:
     try:
-        db = cantools.database.load_file(path, database_format="dbc", strict=True)
-    except FileNotFoundError:
-        raise ProtocolError(f"{path}: no such DBC file") from None
+        text = read_text(path, "a DBC file")
+    except ConfigError as error:
+        raise ProtocolError(str(error)) from None
+    try:
+        db = cantools.database.load_string(text, database_format="dbc", strict=True)
     except Exception as error:  # cantools raises several parse error types
         raise ProtocolError(f"{path}: cannot load the DBC: {error}") from error
     return Codec(db, path)

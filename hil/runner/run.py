@@ -22,12 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from hil.bus.open import parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
+from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import Codec, load_codec
-from hil.runner.controller import StubSettings, open_bench_bus
+from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus
 from hil.runner.loop import ClosedLoop, LoopOptions, LoopResult
 from hil.runner.realtime import (
     configure_realtime,
@@ -37,7 +39,7 @@ from hil.runner.realtime import (
     short_gil_switch,
 )
 from hil.runner.recorder import Recorder
-from hil.scenarios import Scenario, load_scenario
+from hil.scenarios import Scenario, check_run_fits, load_scenario
 from hil.sensors.loadcell import LoadCell
 
 REPORT_SCHEMA = "vbs-hil/report/1"
@@ -154,6 +156,21 @@ def run_bench(
     model = PlantModel(profile, scenario.disturbances)
     sensor = LoadCell(profile.loadcell, np.random.default_rng(options.seed))
     codec = load_codec()
+    # Every setup error before a bus opens or a file is written (docs/reliability.md).
+    try:
+        check_run_fits(scenario, profile.loadcell.sample_rate_hz, deadband, codec)
+    except ConfigError as error:
+        if error.field == "duration_s" and options.duration_s is not None:
+            raise ConfigError(error.message, field="--duration") from None
+        if error.field == "deadband_lbf" and options.deadband_lbf is not None:
+            raise ConfigError(error.message, field="--deadband") from None
+        raise
+    check_bus_log_name(options.bus_log)
+    if options.bus not in (None, SLCAN_PTY):
+        parse_bus_spec(options.bus)
+    if not 0 <= options.controller_latency_s <= 1.0:
+        raise ConfigError(f"got {options.controller_latency_s * 1e3:g} ms; expected 0 to 1000 ms",
+                          field="--latency-ms")
     settings = StubSettings(
         options.controller if options.controller != "external" else "kf", deadband,
         options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s)
@@ -178,6 +195,7 @@ def _run(
     on_loop: Callable[[ClosedLoop], None] | None,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
+    created = _missing_folders(options.out_dir) if options.out_dir else []
     recorder = Recorder(options.out_dir, options.bus_log) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(
@@ -185,6 +203,7 @@ def _run(
     except BaseException:
         if recorder is not None:
             recorder.close()
+            _remove_setup_files(recorder, created)  # a run that never started leaves nothing
         raise
     scheduling: list[str] = []
     try:
@@ -228,6 +247,27 @@ def _run(
     if recorder is not None:
         recorder.write_report(report)
     return RunResult(outcome, measurements, report, result, options.out_dir)
+
+
+def _missing_folders(out_dir: Path) -> list[Path]:
+    """The folders of ``out_dir`` that do not exist yet, deepest first."""
+    out = []
+    for folder in (Path(out_dir), *Path(out_dir).parents):
+        if folder.exists():
+            break
+        out.append(folder)
+    return out
+
+
+def _remove_setup_files(recorder: Recorder, created: list[Path]) -> None:
+    """Undo what the recorder wrote before the bus failed to open: its empty files and the
+    folders this run created (never a folder that was there before)."""
+    for path in (recorder.trace_path, recorder.bus_log_path):
+        with contextlib.suppress(OSError):
+            path.unlink()
+    for folder in created:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def _versions() -> dict[str, str]:

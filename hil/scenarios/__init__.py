@@ -15,6 +15,10 @@ from hil.errors import ConfigError
 from hil.paths import fixtures_dir
 from hil.plant.disturbances import Disturbances
 
+#: A setpoint beyond this is no reaction force a load cell of the bench measures; the DBC's
+#: range (checked before a run) is narrower.
+MAX_FORCE_LBF = 100_000.0
+
 
 @dataclass(frozen=True)
 class SetpointProgram:
@@ -26,9 +30,9 @@ class SetpointProgram:
     """
 
     kind: str = spec("square", choices=("square", "steps"))
-    low_lbf: float = spec(15.0)
-    high_lbf: float = spec(45.0)
-    period_s: float = spec(105.0, gt=0.0)
+    low_lbf: float = spec(15.0, ge=-MAX_FORCE_LBF, le=MAX_FORCE_LBF)
+    high_lbf: float = spec(45.0, ge=-MAX_FORCE_LBF, le=MAX_FORCE_LBF)
+    period_s: float = spec(105.0, ge=0.01, le=7 * 24 * 3600.0)
     start: str = spec("high", choices=("high", "low"))
     steps: tuple[tuple[float, float], ...] = spec(())
 
@@ -42,6 +46,12 @@ class SetpointProgram:
             if not self.steps:
                 raise ConfigError("a 'steps' program needs at least one [t_s, setpoint_lbf]",
                                   field="steps")
+            for i, (t_s, sp_lbf) in enumerate(self.steps):
+                if not (0.0 <= t_s <= 7 * 24 * 3600.0 and abs(sp_lbf) <= MAX_FORCE_LBF):
+                    raise ConfigError(
+                        f"got ({t_s:g}, {sp_lbf:g}); expected 0 <= t_s <= 604800 and "
+                        f"-{MAX_FORCE_LBF:g} <= setpoint_lbf <= {MAX_FORCE_LBF:g}",
+                        field=f"steps[{i}]")
             times = [t for t, _ in self.steps]
             if times[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(times)):
                 raise ConfigError(
@@ -103,7 +113,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                 f"{', '.join(known_scenarios())}, or a path to a .toml file"
             )
         path = candidate
-    table = load_toml(path)
+    table = load_toml(path, "a scenario (.toml)")
     table.setdefault("name", path.stem)
     limits = table.pop("limits", {})
     if not isinstance(limits, dict):
@@ -115,3 +125,53 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ConfigError(error.message, source=str(path), field=error.field) from None
     scenario = from_table(Scenario, table, source=str(path))
     return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items())})
+
+
+#: The most samples one run may record: about 0.5 kB of memory each while it runs (trace row,
+#: record arrays), so 10 million is some 5 GB; a week at 10 Hz is 6 million.
+MAX_SAMPLES = 10_000_000
+
+
+def check_run_fits(scenario: Scenario, sample_rate_hz: float, deadband_lbf: float,
+                   codec=None) -> int:
+    """The number of samples the run will take, after refusing a run that cannot be done.
+
+    Checked before a bus opens or a file is written: at least one load-cell sample, at most
+    :data:`MAX_SAMPLES`, and every setpoint and the deadband inside the DBC's signal ranges
+    (a frame the codec cannot encode would otherwise stop the run halfway).
+
+    Raises:
+        ConfigError: naming the scenario and the field, and what is allowed.
+    """
+    samples = round(scenario.duration_s * sample_rate_hz)
+    source = scenario.name
+    if samples < 1:
+        raise ConfigError(
+            f"{scenario.duration_s:g} s at {sample_rate_hz:g} Hz is not one load-cell sample; "
+            f"expected a duration of at least {1.0 / sample_rate_hz:g} s", field="duration_s",
+            source=source)
+    if samples > MAX_SAMPLES:
+        raise ConfigError(
+            f"{scenario.duration_s:g} s at {sample_rate_hz:g} Hz is {samples:,} samples; a run "
+            f"records at most {MAX_SAMPLES:,} (about 0.5 kB of memory each): shorten it",
+            field="duration_s", source=source)
+    if codec is not None:
+        from hil.protocol import Setpoint
+
+        sp_min, sp_max = codec.field_range(Setpoint, "setpoint_lbf")
+        db_min, db_max = codec.field_range(Setpoint, "deadband_lbf")
+        program = scenario.setpoint
+        values = ([v for _, v in program.steps] if program.kind == "steps"
+                  else [program.low_lbf, program.high_lbf])
+        for value in values:
+            if not sp_min <= value <= sp_max:
+                raise ConfigError(
+                    f"setpoint {value:g} lbf is outside the DBC's Setpoint_lbf range "
+                    f"[{sp_min:g}, {sp_max:g}] lbf", field="setpoint", source=source)
+        resolution = codec.message(Setpoint).get_signal_by_name("Deadband_lbf").scale
+        if not max(db_min, resolution) <= deadband_lbf <= db_max:
+            raise ConfigError(
+                f"deadband {deadband_lbf:g} lbf is outside the DBC's Deadband_lbf range "
+                f"[{max(db_min, resolution):g}, {db_max:g}] lbf (its resolution is "
+                f"{resolution:g} lbf)", field="deadband_lbf", source=source)
+    return samples

@@ -7,6 +7,9 @@ from dataclasses import dataclass, field
 from hil.config import spec
 from hil.errors import ConfigError
 
+#: The latest time a profile or scenario may name: a week, the longest scenario.
+MAX_TIME_S = 7 * 24 * 3600.0
+
 
 @dataclass(frozen=True)
 class NoiseProfile:
@@ -36,16 +39,17 @@ class NoiseProfile:
 
     def validate(self) -> None:
         for i, (freq_hz, amplitude_lbf) in enumerate(self.tones):
-            if freq_hz <= 0.0 or amplitude_lbf < 0.0:
+            if not (0.0 < freq_hz <= 100_000.0 and 0.0 <= amplitude_lbf <= 1000.0):
                 raise ConfigError(
-                    f"got ({freq_hz:g}, {amplitude_lbf:g}); expected frequency_hz > 0 "
-                    "and amplitude_lbf >= 0",
+                    f"got ({freq_hz:g}, {amplitude_lbf:g}); expected 0 < frequency_hz <= 100000 "
+                    "and 0 <= amplitude_lbf <= 1000",
                     field=f"tones[{i}]",
                 )
         for i, (start_s, end_s) in enumerate(self.motors_on_s):
-            if not 0.0 <= start_s < end_s:
+            if not 0.0 <= start_s < end_s <= MAX_TIME_S:
                 raise ConfigError(
-                    f"got ({start_s:g}, {end_s:g}); expected 0 <= start_s < end_s",
+                    f"got ({start_s:g}, {end_s:g}); expected 0 <= start_s < end_s <= "
+                    f"{MAX_TIME_S:g}",
                     field=f"motors_on_s[{i}]",
                 )
 
@@ -62,11 +66,11 @@ class LoadCellProfile:
 
     sample_rate_hz: float = spec(10.0, gt=0.0, le=10_000.0)
     lowpass_cutoff_hz: float = spec(
-        5.0, ge=0.0, doc="first-order hardware low-pass on the force; 0 turns it off"
+        5.0, ge=0.0, le=100_000.0, doc="first-order hardware low-pass on the force; 0 turns it off"
     )
     resolution_lbf: float = spec(0.01, ge=0.0, le=10.0, doc="quantisation step; 0 for none")
-    range_min_lbf: float = spec(-50.0)
-    range_max_lbf: float = spec(200.0)
+    range_min_lbf: float = spec(-50.0, ge=-100_000.0, le=100_000.0)
+    range_max_lbf: float = spec(200.0, ge=-100_000.0, le=100_000.0)
     noise: NoiseProfile = field(default_factory=NoiseProfile)
 
     def validate(self) -> None:

@@ -38,7 +38,7 @@ def write(tmp_path, text):
          "must be below"),
         ("[loadcell.noise]\nma_window = 2.5\n", "loadcell.noise.ma_window", "expected an integer"),
         ("[loadcell.noise]\ntones = [[-1.0, 2.0]]\n", "loadcell.noise.tones[0]",
-         "frequency_hz > 0"),
+         "0 < frequency_hz"),
         ("[loadcell.noise]\nsigma_lbf = true\n", "loadcell.noise.sigma_lbf", "expected a number"),
         ("wet_weight_lbf = 60\n", "wet_weight_lbf", "allowed here:"),
     ],
@@ -105,9 +105,9 @@ def test_fill_rate_limits(rate):
         fill = from_table(FillProfile, {"rate_lbf_per_s": rate})
     except ConfigError as error:
         assert error.field == "rate_lbf_per_s"
-        assert not (rate > 0 and rate == rate and rate != float("inf"))
+        assert not (0 < rate <= 1000)  # the plausible range of a valve (lbf/s)
     else:
-        assert fill.rate_lbf_per_s == rate > 0
+        assert 0 < fill.rate_lbf_per_s == rate <= 1000
 
 
 @settings(max_examples=100, deadline=None)

@@ -227,7 +227,7 @@ def test_a_dbc_that_does_not_match_the_frames_fails_at_load(tmp_path):
     broken.write_text(text)
     with pytest.raises(ProtocolError, match=r"EchoCount has no field ValveCmd\.echo_count"):
         load_codec(broken)
-    with pytest.raises(ProtocolError, match="no such DBC"):
+    with pytest.raises(ProtocolError, match="no such file; expected a DBC"):
         load_codec(tmp_path / "missing.dbc")
 
 
