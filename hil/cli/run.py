@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import threading
 import time
 from pathlib import Path
@@ -167,6 +168,10 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         view.close()
     print_result(console, result)
+    if result.write_error is not None:
+        print(f"hil run: error: {result.write_error}; verdict {result.verdict.value}",
+              file=sys.stderr)
+        return exit_code(result.verdict)
     console.print(f"files: {out_dir}/report.json, trace.csv, {options.bus_log}", highlight=False)
     from hil.report import report_after_run  # report.html with plots, if matplotlib is there
 

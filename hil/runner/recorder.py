@@ -54,9 +54,19 @@ class Recorder:
         self._trace.writerow(COLUMNS)
         self._bus_log = can.Logger(str(self.bus_log_path))
         self._closed = False
+        #: The first write that failed (a full disk, a yanked drive), for the user; after it the
+        #: recorder writes nothing more and the run cannot pass (its files are incomplete).
+        self.write_error: str | None = None
+
+    def _failed(self, what: str, error: OSError) -> None:
+        if self.write_error is None:
+            self.write_error = (f"{self.out_dir}: cannot write {what} "
+                                f"({error.strerror or error}); the run's files are incomplete")
 
     def on_sample(self, row: tuple) -> None:
         """One finished trace row: booleans as 0/1, a value that does not exist as empty."""
+        if self.write_error is not None:
+            return
         # Once per sample in the loop: index the few special columns instead of formatting
         # every cell in Python (csv writes floats with repr, which round-trips exactly).
         cells = list(row)
@@ -65,11 +75,19 @@ class Recorder:
         for i in _NAN_INDEX:
             if cells[i] != cells[i]:
                 cells[i] = ""
-        self._trace.writerow(cells)
+        try:
+            self._trace.writerow(cells)
+        except OSError as error:
+            self._failed(TRACE_NAME, error)
 
     def on_frame(self, msg: can.Message) -> None:
         """One frame sent or received (its timestamp already in run time)."""
-        self._bus_log.on_message_received(msg)
+        if self.write_error is not None:
+            return
+        try:
+            self._bus_log.on_message_received(msg)
+        except OSError as error:
+            self._failed(self.bus_log_path.name, error)
 
     def close(self) -> None:
         """Flush and close the trace and the bus log; safe to call twice."""
@@ -80,12 +98,24 @@ class Recorder:
         # page cache does; an fsync cost a tenth of a second per run for power cuts.
         try:
             self._trace_file.flush()
+        except OSError as error:
+            self._failed(TRACE_NAME, error)
         finally:
-            self._trace_file.close()
-            self._bus_log.stop()
+            try:
+                self._trace_file.close()
+            except OSError as error:
+                self._failed(TRACE_NAME, error)
+            try:
+                self._bus_log.stop()
+            except OSError as error:
+                self._failed(self.bus_log_path.name, error)
 
     def write_report(self, report: dict[str, Any]) -> None:
         """Write ``report.json`` atomically (a reader never sees half a report)."""
         tmp = self.report_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
-        tmp.replace(self.report_path)
+        try:
+            tmp.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
+            tmp.replace(self.report_path)
+        except OSError as error:
+            tmp.unlink(missing_ok=True)  # never leave half a report behind
+            self._failed(REPORT_NAME, error)

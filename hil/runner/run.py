@@ -93,6 +93,8 @@ class RunResult:
     report: dict[str, Any]
     loop: LoopResult
     out_dir: Path | None
+    #: Why the run's files are incomplete (a full disk), if they are; the verdict is then no pass.
+    write_error: str | None = None
 
     @property
     def passed(self) -> bool:
@@ -245,8 +247,14 @@ def _run(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
         result, scheduling, limits)
     if recorder is not None:
-        recorder.write_report(report)
-    return RunResult(outcome, measurements, report, result, options.out_dir)
+        if recorder.write_error is None:
+            recorder.write_report(report)
+        if recorder.write_error is not None:
+            # A run whose files are incomplete cannot pass: hil check would judge other data.
+            outcome = Verdict.INCONCLUSIVE if outcome is Verdict.PASS else outcome
+            report["verdict"] = outcome.value
+    return RunResult(outcome, measurements, report, result, options.out_dir,
+                     recorder.write_error if recorder is not None else None)
 
 
 def _missing_folders(out_dir: Path) -> list[Path]:
