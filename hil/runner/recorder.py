@@ -8,6 +8,7 @@ Everything is flushed and closed in :meth:`Recorder.close`, which the runner cal
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from pathlib import Path
@@ -109,6 +110,12 @@ class Recorder:
                 self._bus_log.stop()
             except OSError as error:
                 self._failed(self.bus_log_path.name, error)
+                # python-can's writer raised before closing its file: close it, or the
+                # descriptor stays open (and the full file system busy) for the process's life
+                file = getattr(self._bus_log, "file", None)
+                if file is not None:
+                    with contextlib.suppress(OSError):
+                        file.close()
 
     def write_report(self, report: dict[str, Any]) -> None:
         """Write ``report.json`` atomically (a reader never sees half a report)."""

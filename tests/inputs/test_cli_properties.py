@@ -124,6 +124,8 @@ def test_any_argv_ends_in_a_documented_exit_and_writes_only_under_out(inputs, ca
             code, err = _run_in(work, full, capsys)
             assert code in EXITS, (full, code, err)
             assert "Traceback" not in err, (full, err)
+            if code == 3 and argv[0] == "run":
+                assert not out.exists(), (full, "a refused run left files")
             outside = {p for p in _snapshot(work) if not p.startswith(str(out))}
             assert not outside, (full, outside)
             assert not Path(OUTSIDE).exists(), full
@@ -210,6 +212,8 @@ def test_any_scenario_through_the_cli(pairs, capsys):
         code, err = _run_in(work, ["run", "--scenario", "s.toml", "--duration", "0.5",
                                    "--no-dashboard", "--out", str(out)], capsys)
         assert code in EXITS and "Traceback" not in err, (pairs, code, err)
+        if code == 3:
+            assert not out.exists(), (pairs, err)  # a refused run writes nothing
         assert {p.name for p in work.iterdir()} <= {"s.toml", "out"}
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -21,7 +21,8 @@ def small_tmpfs(tmp_path):
     try:
         yield mount
     finally:
-        subprocess.run(["umount", str(mount)], check=False)
+        # lazy: a run that crashed may still hold a file open there
+        subprocess.run(["umount", "-l", str(mount)], check=False, capture_output=True)
 
 
 def test_disk_full_mid_run_is_said_and_is_no_pass(small_tmpfs, capsys, monkeypatch):
