@@ -268,31 +268,42 @@ def check_report_types(report: Any, source: str) -> None:
             _expect(count, int, "a whole number", f"bus.rejected.{kind}", source)
     section = report.get("record")
     if section is not None:
-        _expect(section.get("clock"), str, "'fast' or 'realtime'", "record.clock", source)
-        if section["clock"] not in ("fast", "realtime"):
-            raise ConfigError(f"got {section['clock']!r}; expected 'fast' or 'realtime'",
-                              source=source, field="record.clock")
-        for key, low in (("sample_period_s", 0.0), ("duration_s", None)):
-            value = section.get(key)
-            _expect(value, number, "a number", f"record.{key}", source)
-            if not math.isfinite(value) or value < 0 or (low is not None and value <= low):
-                raise ConfigError(f"got {value!r}; expected a finite number "
-                                  f"{'>' if low is not None else '>='} 0",
-                                  source=source, field=f"record.{key}")
-        for key in ("initial_cylinder_air_kg", "final_cylinder_air_kg", "initial_buoyancy_lbf"):
-            if section.get(key) is not None:
-                _expect(section[key], number, "a number or null", f"record.{key}", source)
-        _expect(section.get("counter_mismatches", 0), int, "a whole number",
-                "record.counter_mismatches", source)
-        limits = section.get("limits") or {}
-        _expect(limits, dict, "a JSON object of check: bound", "record.limits", source)
-        for name, bound in limits.items():
-            _expect(bound, number, "a number", f"record.limits.{name}", source)
+        try:
+            _check_record_section(section, source)
+        except ConfigError as error:
+            raise ConfigError(f"the 'record' section is not one hil run writes "
+                              f"(docs/report.md): {error.message}", source=source,
+                              field=error.field) from None
     failures = report.get("controller_failures", [])
     _expect(failures, list, "a list", "controller_failures", source)
     for i, failure in enumerate(failures):
         _expect(failure, dict, "an object with t_s and how", f"controller_failures[{i}]", source)
         _expect(failure.get("t_s"), number, "a number", f"controller_failures[{i}].t_s", source)
+
+
+def _check_record_section(section: Any, source: str) -> None:
+    number = (int, float)
+    _expect(section, dict, "a JSON object", "record", source)
+    _expect(section.get("clock"), str, "'fast' or 'realtime'", "record.clock", source)
+    if section["clock"] not in ("fast", "realtime"):
+        raise ConfigError(f"got {section['clock']!r}; expected 'fast' or 'realtime'",
+                          source=source, field="record.clock")
+    for key, low in (("sample_period_s", 0.0), ("duration_s", None)):
+        value = section.get(key)
+        _expect(value, number, "a number", f"record.{key}", source)
+        if not math.isfinite(value) or value < 0 or (low is not None and value <= low):
+            raise ConfigError(f"got {value!r}; expected a finite number "
+                              f"{'>' if low is not None else '>='} 0",
+                              source=source, field=f"record.{key}")
+    for key in ("initial_cylinder_air_kg", "final_cylinder_air_kg", "initial_buoyancy_lbf"):
+        if section.get(key) is not None:
+            _expect(section[key], number, "a number or null", f"record.{key}", source)
+    _expect(section.get("counter_mismatches", 0), int, "a whole number",
+            "record.counter_mismatches", source)
+    limits = section.get("limits") or {}
+    _expect(limits, dict, "a JSON object of check: bound", "record.limits", source)
+    for name, bound in limits.items():
+        _expect(bound, number, "a number", f"record.limits.{name}", source)
 
 
 def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
