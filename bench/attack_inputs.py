@@ -320,6 +320,7 @@ def cli_cases(root: Path) -> list[Case]:
         "--bus virtual:x@500000 (ignored bit rate)": (*run, "--bus", "virtual:x@500000"),
         "--bus udp_multicast:239.0.0.1@1M": (*run, "--bus", "udp_multicast:239.0.0.1@1M"),
         "--bus slcan:/dev/x@99999999999k": (*run, "--bus", "slcan:/dev/x@99999999999k"),
+        "--bus slcan:/dev/x@(400 nines)": (*run, "--bus", "slcan:/dev/x@" + "9" * 400),
         "--bus nosuch:x": (*run, "--bus", "nosuch:x", "--duration", "1"),
         "--bus ':x'": (*run, "--bus", ":x"),
         "--bus slcan:/dev/ttyNOSUCH (device missing)": (*run, "--bus", "slcan:/dev/ttyNOSUCH",

@@ -106,7 +106,8 @@ def parse_bus_spec(spec: str) -> BusSpec:
         if not match:
             raise _malformed(spec, f"bit rate {rate!r} is not a number like 500000, 500k or 1M")
         factor = {"": 1, "k": 1_000, "m": 1_000_000}[match.group(2).lower()]
-        bitrate = round(float(match.group(1)) * factor)
+        value = float(match.group(1)) * factor
+        bitrate = round(value) if value <= MAX_BITRATE else MAX_BITRATE + 1  # no inf to round
         if not 0 < bitrate <= MAX_BITRATE:
             raise _malformed(spec, f"the bit rate must be > 0 and <= {MAX_BITRATE:_} bit/s "
                              "(CAN FD's data phase)")

@@ -122,3 +122,10 @@ def test_run_options_bounds(capsys, tmp_path, monkeypatch, extra, culprit, allow
 def test_other_options_bounds(capsys, argv, culprit):
     code, err = hil(capsys, *argv)
     assert_refused(code, err, culprit)
+
+
+def test_a_bit_rate_too_long_for_a_float_is_refused_not_an_overflow():
+    from hil.bus.open import BusSpecError, parse_bus_spec
+
+    with pytest.raises(BusSpecError, match="<= 10_000_000 bit/s"):
+        parse_bus_spec("slcan:/dev/ttyACM0@" + "9" * 400)
