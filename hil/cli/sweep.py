@@ -20,7 +20,9 @@ def _list_of(kind):
     def parse(text: str) -> list:
         try:
             return [kind(part) for part in text.split(",") if part.strip()]
-        except (ValueError, argparse.ArgumentTypeError):
+        except argparse.ArgumentTypeError as error:
+            raise argparse.ArgumentTypeError(f"in {text!r}: {error}") from None
+        except ValueError:
             raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")\
                 from None
 
