@@ -111,6 +111,14 @@ class Recorder:
         self._flush_interval_s = flush_interval_s
         self._flush_at = time.perf_counter() + flush_interval_s
         self._closed = False
+        #: The first write that failed (a full disk, a yanked drive), for the user; after it the
+        #: recorder writes nothing more and the run cannot pass (its files are incomplete).
+        self.write_error: str | None = None
+
+    def _failed(self, what: str, error: OSError) -> None:
+        if self.write_error is None:
+            self.write_error = (f"{self.out_dir}: cannot write {what} "
+                                f"({error.strerror or error}); the run's files are incomplete")
 
     def _earlier_files(self) -> set[str]:
         """The files of an earlier run in this folder that this run will not overwrite: its
@@ -135,6 +143,8 @@ class Recorder:
 
     def on_sample(self, row: tuple) -> None:
         """One finished trace row: booleans as 0/1, a value that does not exist as empty."""
+        if self.write_error is not None:
+            return
         # Once per sample in the loop: index the few special columns instead of formatting
         # every cell in Python (csv writes floats with repr, which round-trips exactly).
         cells = list(row)
@@ -143,7 +153,11 @@ class Recorder:
         for i in _NAN_INDEX:
             if cells[i] != cells[i]:
                 cells[i] = ""
-        self._trace.writerow(cells)
+        try:
+            self._trace.writerow(cells)
+        except OSError as error:
+            self._failed(TRACE_NAME, error)
+            return
         # A finished sample is the loop's quietest moment (its reply is in, the next deadline
         # is a period away): flush here, on the wall clock, at most every interval.
         if time.perf_counter() >= self._flush_at:
@@ -151,7 +165,12 @@ class Recorder:
 
     def on_frame(self, msg: can.Message) -> None:
         """One frame sent or received (its timestamp already in run time)."""
-        self._bus_log.on_message_received(msg)
+        if self.write_error is not None:
+            return
+        try:
+            self._bus_log.on_message_received(msg)
+        except OSError as error:
+            self._failed(self.bus_log_path.name, error)
 
     def flush(self) -> None:
         """Hand everything recorded so far to the OS (a SIGKILL then loses nothing of it).
@@ -159,17 +178,26 @@ class Recorder:
         Not an fsync: what must survive is the process dying, which the page cache does.
         """
         self._flush_at = time.perf_counter() + self._flush_interval_s
-        self._trace_file.flush()
+        if self.write_error is not None:
+            return
+        try:
+            self._trace_file.flush()
+        except OSError as error:
+            self._failed(TRACE_NAME, error)
+            return
         writer = self._bus_log
         # BLF buffers up to 128 kB of frames before it compresses them into a container (two
         # minutes of a real-time run); python-can has no public call to close a container
         # early, so its own method is used where it exists. Text writers only need a flush.
-        close_container = getattr(writer, "_flush", None)
-        if callable(close_container):
-            close_container()
-        file = getattr(writer, "file", None)
-        if file is not None and not file.closed:
-            file.flush()
+        try:
+            close_container = getattr(writer, "_flush", None)
+            if callable(close_container):
+                close_container()
+            file = getattr(writer, "file", None)
+            if file is not None and not file.closed:
+                file.flush()
+        except OSError as error:
+            self._failed(self.bus_log_path.name, error)
 
     def close(self) -> None:
         """Flush and close the trace and the bus log; safe to call twice."""
@@ -180,9 +208,23 @@ class Recorder:
         # page cache does; an fsync cost a tenth of a second per run for power cuts.
         try:
             self._trace_file.flush()
+        except OSError as error:
+            self._failed(TRACE_NAME, error)
         finally:
-            self._trace_file.close()
-            self._bus_log.stop()
+            try:
+                self._trace_file.close()
+            except OSError as error:
+                self._failed(TRACE_NAME, error)
+            try:
+                self._bus_log.stop()
+            except OSError as error:
+                self._failed(self.bus_log_path.name, error)
+                # python-can's writer raised before closing its file: close it, or the
+                # descriptor stays open (and the full file system busy) for the process's life
+                file = getattr(self._bus_log, "file", None)
+                if file is not None:
+                    with contextlib.suppress(OSError):
+                        file.close()
 
     def digests(self) -> dict[str, dict[str, Any]]:
         """Size and sha256 of the trace and the bus log (after :meth:`close`), by file name."""
@@ -190,5 +232,9 @@ class Recorder:
                 if p.exists()}
 
     def write_report(self, report: dict[str, Any]) -> None:
-        """Replace the marker by the run's ``report.json``, atomically."""
-        write_json_atomically(self.report_path, report)
+        """Replace the marker by the run's ``report.json``, atomically (a reader never sees
+        half a report, and a failed write leaves no temporary file)."""
+        try:
+            write_json_atomically(self.report_path, report)
+        except OSError as error:
+            self._failed(REPORT_NAME, error)

@@ -24,12 +24,14 @@ from typing import Any
 
 import numpy as np
 
+from hil.bus.open import parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
+from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import Codec, load_codec
-from hil.runner.controller import StubSettings, open_bench_bus
+from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus
 from hil.runner.loop import ClosedLoop, LoopOptions, LoopResult
 from hil.runner.realtime import (
     configure_realtime,
@@ -39,7 +41,7 @@ from hil.runner.realtime import (
     short_gil_switch,
 )
 from hil.runner.recorder import Recorder
-from hil.scenarios import Scenario, load_scenario
+from hil.scenarios import Scenario, check_run_fits, load_scenario
 from hil.sensors.loadcell import LoadCell
 
 REPORT_SCHEMA = "vbs-hil/report/1"
@@ -93,6 +95,8 @@ class RunResult:
     report: dict[str, Any]
     loop: LoopResult
     out_dir: Path | None
+    #: Why the run's files are incomplete (a full disk), if they are; the verdict is then no pass.
+    write_error: str | None = None
 
     @property
     def passed(self) -> bool:
@@ -156,6 +160,21 @@ def run_bench(
     model = PlantModel(profile, scenario.disturbances)
     sensor = LoadCell(profile.loadcell, np.random.default_rng(options.seed))
     codec = load_codec()
+    # Every setup error before a bus opens or a file is written (docs/reliability.md).
+    try:
+        check_run_fits(scenario, profile.loadcell.sample_rate_hz, deadband, codec)
+    except ConfigError as error:
+        if error.field == "duration_s" and options.duration_s is not None:
+            raise ConfigError(error.message, field="--duration") from None
+        if error.field == "deadband_lbf" and options.deadband_lbf is not None:
+            raise ConfigError(error.message, field="--deadband") from None
+        raise
+    check_bus_log_name(options.bus_log)
+    if options.bus not in (None, SLCAN_PTY):
+        parse_bus_spec(options.bus)
+    if not 0 <= options.controller_latency_s <= 1.0:
+        raise ConfigError(f"got {options.controller_latency_s * 1e3:g} ms; expected 0 to 1000 ms",
+                          field="--latency-ms")
     settings = StubSettings(
         options.controller if options.controller != "external" else "kf", deadband,
         options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s)
@@ -180,6 +199,7 @@ def _run(
     on_loop: Callable[[ClosedLoop], None] | None,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
+    created = _missing_folders(options.out_dir) if options.out_dir else []
     recorder = Recorder(
         options.out_dir, options.bus_log,
         started=started_report(options, scenario, deadband, limits),
@@ -190,6 +210,7 @@ def _run(
     except BaseException:
         if recorder is not None:
             recorder.close()
+            _remove_setup_files(recorder, created)  # a run that never started leaves nothing
         raise
     scheduling: list[str] = []
     try:
@@ -232,8 +253,36 @@ def _run(
         result, scheduling, limits)
     if recorder is not None:
         report["files"] = recorder.digests()
-        recorder.write_report(report)
-    return RunResult(outcome, measurements, report, result, options.out_dir)
+        if recorder.write_error is None:
+            recorder.write_report(report)
+        if recorder.write_error is not None:
+            # A run whose files are incomplete cannot pass: hil check would judge other data.
+            outcome = Verdict.INCONCLUSIVE if outcome is Verdict.PASS else outcome
+            report["verdict"] = outcome.value
+    return RunResult(outcome, measurements, report, result, options.out_dir,
+                     recorder.write_error if recorder is not None else None)
+
+
+def _missing_folders(out_dir: Path) -> list[Path]:
+    """The folders of ``out_dir`` that do not exist yet, deepest first."""
+    out = []
+    for folder in (Path(out_dir), *Path(out_dir).parents):
+        if folder.exists():
+            break
+        out.append(folder)
+    return out
+
+
+def _remove_setup_files(recorder: Recorder, created: list[Path]) -> None:
+    """Undo what the recorder wrote before the bus failed to open: its empty files, the
+    start-of-run report and the folders this run created (never a folder that was there
+    before)."""
+    for path in (recorder.trace_path, recorder.bus_log_path, recorder.report_path):
+        with contextlib.suppress(OSError):
+            path.unlink()
+    for folder in created:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def _versions() -> dict[str, str]:
