@@ -217,7 +217,7 @@ def record_from(builder: Any, columns: np.ndarray) -> RunRecord:
     return RunRecord(
         clock=builder.clock,
         sample_period_s=period,
-        duration_s=float(columns[-1, 0]) + period if n else 0.0,
+        duration_s=float(columns[-1, _I["t_s"]]) + period if n else 0.0,
         **arrays,
         valve_t_s=np.asarray([e[0] for e in events], dtype=float),
         valve_fill=np.asarray([e[1] for e in events], dtype=bool),
@@ -272,7 +272,7 @@ def trend_lines(
     if data.shape[0] == 0:
         return [Line(" " * label_w + "waiting for the first sample…", style="dim")] + [
             Line("") for _ in range(height + 4)]
-    t = data[:, 0]
+    t = data[:, _I["t_s"]]
     t_end = float(t[-1])
     keep = t > t_end - window_s
     data, t = data[keep], t[keep]

@@ -33,10 +33,11 @@ from hil.protocol import (
     LoadCell,
     Setpoint,
     ValveCmd,
-    ValveMode,
     load_codec,
 )
 from hil.runner.loop import Snapshot
+from hil.runner.pairing import ReplyPairing
+from hil.trace import TraceRow
 
 #: Checks that need what only the bench knows (name prefix or name → why).
 _ONLY_THE_BENCH = "which is not on the bus (only the bench knows it)"
@@ -45,11 +46,6 @@ NEEDS_PLANT: dict[str, str] = {
     "gas.": f"needs the cylinder's air, {_ONLY_THE_BENCH}",
     "plant.off_bottom_s": f"needs the plant state, {_ONLY_THE_BENCH}",
 }
-
-#: Consecutive LoadCell frames without a ValveCmd after which the controller counts as stopped
-#: (the closed loop's rule).
-DEAD_AFTER_MISSED = 10
-
 
 def needs_plant(name: str) -> str | None:
     """Why check ``name`` cannot be judged from the bus alone, or None if it can."""
@@ -71,7 +67,8 @@ class BusObserver(can.Listener):
         description: what is being observed, for the dashboard's title.
 
     The attributes the dashboard reads are those of :class:`hil.runner.loop.ClosedLoop`:
-    :meth:`snapshot` and ``builder`` (rows in the order of ``COLUMNS``, valve events, heartbeats).
+    :meth:`snapshot` and ``builder`` (:class:`~hil.trace.TraceRow` rows, valve events,
+    heartbeats). Replies are paired as the bench pairs them (:mod:`hil.runner.pairing`).
     """
 
     #: The dashboard shows "no true force" for a source without one.
@@ -94,21 +91,16 @@ class BusObserver(can.Listener):
         self.controller_frames = 0  # ValveCmd and ControllerStatus
         self.frames = 0
         self.before_setpoint = 0  # LoadCell frames before the first Setpoint: not judged
-        self.late_replies = 0
         self.controller_rejected: dict[str, int] = {}
         self._ids = {self.codec.frame_id(t): t for t in (Setpoint, LoadCell, ValveCmd,
                                                          ControllerStatus)}
         self._t0: float | None = None
         self._t_last = 0.0
         self._setpoint: tuple[float, float] | None = None
-        self._pending: tuple[int, list] | None = None  # (counter, row)
-        self._expired: dict[int, None] = {}
+        self.pairing = ReplyPairing(self.builder, self._finish, seen_by=" (seen on the bus)")
         self._valves = (False, False)
         self._fill_opens = self._vent_opens = 0
-        self._consecutive_missed = 0
-        self._missed_total = 0
-        self._dead = False
-        self._last_row: tuple | None = None
+        self._last_row: TraceRow | None = None
         self._last_status: ControllerStatus | None = None
         self._last_loadcell: tuple[int, float] | None = None  # (counter, t)
 
@@ -168,9 +160,14 @@ class BusObserver(can.Listener):
         self.finish()
         return self
 
+    @property
+    def late_replies(self) -> int:
+        """ValveCmds that came after the next LoadCell frame (their sample counts as missed)."""
+        return self.pairing.late_replies
+
     def finish(self) -> None:
         """The last LoadCell's reply can no longer come: finish its row."""
-        self._expire()
+        self.pairing.expire()
 
     # -- the pairing -----------------------------------------------------------------------------
 
@@ -187,16 +184,21 @@ class BusObserver(can.Listener):
         return abs(t_s - last[1] - steps * self.period_s)
 
     def _on_loadcell(self, frame: LoadCell, t_s: float) -> None:
-        self._expire()
+        self.pairing.expire()  # the frame before this one had its chance
         sched = self._schedule_error(frame.counter, t_s)
         if self._setpoint is None:
             self.before_setpoint += 1
             return
         sp, db = self._setpoint
         nan = math.nan
-        row = [t_s, sp, db, nan, frame.force_lbf, nan, self._valves[0], self._valves[1], False,
-               nan, nan, nan, nan, sched]
-        self._pending = (frame.counter, row)
+        fill, vent = self._valves
+        # What the bus cannot tell (the plant) stays NaN; the reply fills in its own fields.
+        row = TraceRow(
+            t_s=t_s, setpoint_lbf=sp, deadband_lbf=db, force_true_lbf=nan,
+            force_measured_lbf=frame.force_lbf, estimate_lbf=nan, fill=fill, vent=vent,
+            off_bottom=False, wet_weight_lbf=nan, cylinder_air_kg=nan,
+            air_per_buoyancy_kg_per_lbf=nan, latency_s=nan, schedule_error_s=sched)
+        self.pairing.sent(frame.counter, row, sent_s=t_s)
 
     def _on_valvecmd(self, frame: ValveCmd, t_s: float) -> None:
         fill, vent = frame.fill, frame.vent
@@ -207,42 +209,16 @@ class BusObserver(can.Listener):
                 self._vent_opens += 1
             self._valves = (fill, vent)
             self.builder.valve_events.append((t_s, fill, vent))
-        pending = self._pending
-        if pending is None or pending[0] != frame.echo_counter:
-            if frame.echo_counter in self._expired:
-                self.late_replies += 1
-            elif frame.mode is not ValveMode.WATCHDOG:
-                self.builder.counter_mismatches += 1
-            return
-        self._pending = None
-        row = pending[1]
-        row[5], row[6], row[7] = frame.estimate_lbf, fill, vent
-        row[12] = t_s - row[0]
-        self._consecutive_missed = 0
-        self._finish(row)
-
-    def _expire(self) -> None:
-        pending = self._pending
+        pending = self.pairing.reply(frame)
         if pending is None:
             return
-        self._pending = None
-        counter, row = pending
-        self._expired[counter] = None
-        if len(self._expired) > 16:
-            del self._expired[next(iter(self._expired))]
-        self._consecutive_missed += 1
-        self._missed_total += 1
-        self._finish(row)
-        if not self._dead and self._consecutive_missed >= DEAD_AFTER_MISSED:
-            self._dead = True
-            self.builder.controller_failures.append((row[0], (
-                f"stopped answering: no ValveCmd for {self._consecutive_missed} consecutive "
-                "LoadCell frames (seen on the bus)")))
+        self._finish(pending.row._replace(
+            estimate_lbf=frame.estimate_lbf, fill=fill, vent=vent,
+            latency_s=t_s - pending.sent_s))
 
-    def _finish(self, row: list) -> None:
-        finished = tuple(row)
-        self._last_row = finished
-        self.builder.add_row(finished)
+    def _finish(self, row: TraceRow) -> None:
+        self._last_row = row
+        self.builder.add_row(row)
 
     # -- reading -------------------------------------------------------------------------------
 
@@ -269,7 +245,7 @@ class BusObserver(can.Listener):
             fill=self._valves[0], vent=self._valves[1],
             fill_opens=self._fill_opens, vent_opens=self._vent_opens,
             cylinder_fraction=math.nan, air_used_g=math.nan,
-            missed_replies=self._missed_total,
+            missed_replies=self.pairing.missed,
             frames_sent=self.bench_frames, frames_received=self.controller_frames,
             rejected=dict(self.rejected),
             controller_state=status.state.name if status else "?",
@@ -278,10 +254,11 @@ class BusObserver(can.Listener):
             return Snapshot(t_s=self.elapsed_s(), **common)
         return Snapshot(
             t_s=self.elapsed_s(),
-            setpoint_lbf=row[1], deadband_lbf=row[2],
-            force_true_lbf=math.nan, force_measured_lbf=row[4], estimate_lbf=row[5],
+            setpoint_lbf=row.setpoint_lbf, deadband_lbf=row.deadband_lbf,
+            force_true_lbf=math.nan, force_measured_lbf=row.force_measured_lbf,
+            estimate_lbf=row.estimate_lbf,
             off_bottom=False,
-            latency_ms=row[12] * 1e3, schedule_error_us=row[13] * 1e6,
+            latency_ms=row.latency_s * 1e3, schedule_error_us=row.schedule_error_s * 1e6,
             **common,
         )
 

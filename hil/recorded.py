@@ -1,7 +1,7 @@
 """A recorded run, judged again from its files alone.
 
-A run folder written by ``hil run`` holds ``trace.csv`` (one row per sample, the columns of
-:data:`hil.checks.builder.COLUMNS`), ``report.json`` (whose ``record`` section carries what the
+A run folder written by ``hil run`` holds ``trace.csv`` (one row per sample, the fields of
+:class:`hil.trace.TraceRow`), ``report.json`` (whose ``record`` section carries what the
 trace does not: clock, sample period, duration, the cylinder's air, the counter mismatches, the
 limits) and the bus log (whose ValveCmd and ControllerStatus frames give the valve events and the
 heartbeats at the times the bench applied them). :func:`load_run` rebuilds the
@@ -28,11 +28,12 @@ import can
 import numpy as np
 
 from hil.checks import Measurement, Outcome, RunRecord, Verdict, evaluate, verdict
-from hil.checks.builder import BOOL_COLUMNS, COLUMNS, RecordBuilder
+from hil.checks.builder import RecordBuilder
 from hil.errors import ConfigError
 from hil.observer import needs_plant, observe_log
 from hil.protocol import Codec, ControllerStatus, FrameError, ValveCmd, load_codec
 from hil.runner.recorder import REPORT_NAME, TRACE_NAME
+from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
 
 #: Bus log suffixes python-can reads (``can.LogReader``), in the order a folder is searched.
 BUS_LOG_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db", ".csv")
@@ -109,8 +110,8 @@ def not_judged(measurements: list[Measurement]) -> list[Measurement]:
 # -- reading the files ------------------------------------------------------------------------
 
 
-def read_trace(path: str | Path) -> list[tuple]:
-    """The rows of a ``trace.csv``, as tuples in the order of :data:`COLUMNS`.
+def read_trace(path: str | Path) -> list[TraceRow]:
+    """The rows of a ``trace.csv``.
 
     Raises:
         ConfigError: if the file is missing or its header is not the bench's columns.
@@ -133,7 +134,7 @@ def read_trace(path: str | Path) -> list[tuple]:
                 raise ConfigError(f"line {line}: {len(cells)} cells, expected {len(COLUMNS)}",
                                   source=str(path))
             try:
-                rows.append(tuple(
+                rows.append(TraceRow._make(
                     bool(int(c)) if is_bool else (float(c) if c != "" else math.nan)
                     for c, is_bool in zip(cells, bools, strict=True)))
             except ValueError as error:
@@ -221,7 +222,7 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                      "counter mismatches and the limits are unknown (gas checks are not "
                      "meaningful, counter mismatches counted as 0, default limits)")
         section = {"clock": "realtime", "sample_period_s": period,
-                   "duration_s": rows[-1][0] + period if rows else 0.0,
+                   "duration_s": rows[-1].t_s + period if rows else 0.0,
                    "initial_cylinder_air_kg": math.nan, "final_cylinder_air_kg": math.nan,
                    "initial_buoyancy_lbf": math.nan, "counter_mismatches": 0, "limits": {}}
     try:
@@ -284,17 +285,17 @@ def load(path: str | Path, codec: Codec | None = None) -> RecordedRun:
     return load_run(path, codec) if path.is_dir() else load_bus_log(path, codec)
 
 
-def _period(rows: list[tuple]) -> float:
+def _period(rows: list[TraceRow]) -> float:
     if len(rows) < 2:
         return 0.1
-    t = np.asarray([r[0] for r in rows])
+    t = np.asarray([r.t_s for r in rows])
     return float(np.median(np.diff(t)))
 
 
-def _events_from_trace(rows: list[tuple]) -> list[tuple[float, bool, bool]]:
+def _events_from_trace(rows: list[TraceRow]) -> list[tuple[float, bool, bool]]:
     events: list[tuple[float, bool, bool]] = []
     for row in rows:
-        state = (bool(row[6]), bool(row[7]))
+        state = (bool(row.fill), bool(row.vent))
         if not events or state != events[-1][1:]:
-            events.append((row[0], *state))
+            events.append((row.t_s, *state))
     return events

@@ -5,25 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from hil.checks.record import RunRecord
+from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
 
-#: Per-sample columns, in the order of ``trace.csv``.
-COLUMNS = (
-    "t_s",
-    "setpoint_lbf",
-    "deadband_lbf",
-    "force_true_lbf",
-    "force_measured_lbf",
-    "estimate_lbf",
-    "fill",
-    "vent",
-    "off_bottom",
-    "wet_weight_lbf",
-    "cylinder_air_kg",
-    "air_per_buoyancy_kg_per_lbf",
-    "latency_s",
-    "schedule_error_s",
-)
-BOOL_COLUMNS = frozenset({"fill", "vent", "off_bottom"})
+__all__ = ["BOOL_COLUMNS", "COLUMNS", "RecordBuilder", "TraceRow"]
 
 
 class RecordBuilder:
@@ -47,15 +31,15 @@ class RecordBuilder:
         self.sample_period_s = sample_period_s
         self.initial_cylinder_air_kg = initial_cylinder_air_kg
         self.initial_buoyancy_lbf = initial_buoyancy_lbf
-        self.rows: list[tuple] = []
+        self.rows: list[TraceRow] = []
         self.valve_events: list[tuple[float, bool, bool]] = []
         self.heartbeats: list[float] = []
         self.counter_mismatches = 0
         self.controller_failures: list[tuple[float, str]] = []
         self.final_cylinder_air_kg = initial_cylinder_air_kg
 
-    def add_row(self, row: tuple) -> None:
-        """One sample, with the fields of :data:`COLUMNS` in order."""
+    def add_row(self, row: TraceRow) -> None:
+        """One sample."""
         self.rows.append(row)
 
     def build(self, duration_s: float | None = None) -> RunRecord:

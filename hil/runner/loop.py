@@ -37,12 +37,19 @@ from hil.protocol import (
     Setpoint,
     SetpointMode,
     ValveCmd,
-    ValveMode,
 )
+from hil.runner.pairing import DEAD_AFTER_MISSED, ReplyPairing
 from hil.runner.realtime import sleep_until
 from hil.scenarios import Scenario
 from hil.sensors.loadcell import LoadCell as LoadCellSensor
+from hil.trace import TraceRow
 from hil.units import n_to_lbf
+
+#: Fast mode: when after its sample a reply takes effect (the modelled controller latency); the
+#: one default of ``hil run --latency-ms``, :class:`hil.runner.run.RunOptions` and the plugin.
+CONTROLLER_LATENCY_S = 0.01
+#: Fast mode: the wall-clock wait for each reply.
+REPLY_TIMEOUT_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -60,9 +67,9 @@ class LoopOptions:
     """
 
     fast: bool = True
-    controller_latency_s: float = 0.01
-    reply_timeout_s: float = 0.5
-    dead_after_missed: int = 10
+    controller_latency_s: float = CONTROLLER_LATENCY_S
+    reply_timeout_s: float = REPLY_TIMEOUT_S
+    dead_after_missed: int = DEAD_AFTER_MISSED
     setpoint_period_s: float = 1.0
     spin_s: float = 0.002
 
@@ -109,6 +116,30 @@ class LoopResult:
     own_frames_seen: int = 0  # the bench's own frames looped back (udp_multicast does)
 
 
+@dataclass(slots=True, eq=False)
+class _Run:
+    """What one :meth:`ClosedLoop.run` changes as it goes; a fresh one each run, swapped in
+    whole, so a dashboard reading it on another thread sees one run's state."""
+
+    builder: RecordBuilder
+    pairing: ReplyPairing
+    state: PlantState  # the plant's, replaced at every step
+    t0: float  # wall clock at the start
+    now: float = 0.0  # fast: the current sample's time
+    valves: tuple[bool, bool] = (False, False)  # (fill, vent) as applied to the plant
+    fill_opens: int = 0
+    vent_opens: int = 0
+    sent: int = 0
+    received: int = 0
+    own_frames_seen: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    reaction_s: list[float] = field(default_factory=list)
+    last_row: TraceRow | None = None
+    last_status: ControllerStatus | None = None
+    bus_dead: bool = False
+    bus_failure: tuple[float, str] | None = None  # (t_s, what) until it is known who failed
+
+
 class ClosedLoop:
     """Runs one scenario against the controller on ``bus``.
 
@@ -122,7 +153,7 @@ class ClosedLoop:
         options: clock and timeouts.
         on_frame: called with every frame sent or received (timestamps in run time), e.g. a
             python-can writer.
-        on_sample: called with each finished trace row (the :data:`COLUMNS` tuple).
+        on_sample: called with each finished :class:`~hil.trace.TraceRow`.
         controller_gone: returns why the controller is gone (a process that exited), or None.
     """
 
@@ -137,7 +168,7 @@ class ClosedLoop:
         deadband_lbf: float,
         options: LoopOptions | None = None,
         on_frame: Callable[[can.Message], None] | None = None,
-        on_sample: Callable[[tuple], None] | None = None,
+        on_sample: Callable[[TraceRow], None] | None = None,
         controller_gone: Callable[[], str | None] | None = None,
     ):
         self.scenario = scenario
@@ -152,7 +183,7 @@ class ClosedLoop:
         self.controller_gone = controller_gone
         #: The limits the run will be judged by (set by the runner); a dashboard reads them.
         self.limits: dict[str, float] = dict(scenario.limit_overrides())
-        self._last_row: tuple | None = None
+        self._run: _Run | None = None
         self._air_per_buoyancy_at = math.nan
         self._air_per_buoyancy_kg_per_lbf = math.nan
         self.period_s = sensor.period_s
@@ -165,6 +196,12 @@ class ClosedLoop:
             codec.frame_id(ControllerStatus): ControllerStatus,
         }
         self._own_ids = {codec.frame_id(LoadCell), codec.frame_id(Setpoint)}
+
+    @property
+    def builder(self) -> RecordBuilder | None:
+        """The record of the current (or last) run as it grows; None before the first run."""
+        run = self._run
+        return run.builder if run is not None else None
 
     # -- the run -------------------------------------------------------------------------------
 
@@ -179,51 +216,41 @@ class ClosedLoop:
         model, sensor, period = self.model, self.sensor, self.period_s
         state = model.initial_state()
         first = model.observe(state)
-        self.builder = builder = RecordBuilder(
+        builder = RecordBuilder(
             "fast" if opts.fast else "realtime",
             period,
             state.cylinder_air_kg,
             n_to_lbf(first.buoyancy_n),
         )
-        self._state = state
-        self._valves = (False, False)
-        self._rejected: Counter = Counter()
-        self._own_frames_seen = 0
-        self._sent = self._received = 0
-        self._reaction_s: list[float] = []
-        self._pending: dict[int, tuple] = {}  # counter -> (k, sent wall time, partial row)
-        self._consecutive_missed = 0
-        self._answered = 0
-        self._missed_total = 0
-        self._last_row: tuple | None = None
-        self._late_replies = 0
-        self._expired: dict[int, None] = {}  # recently missed counters, oldest first
-        self._dead = False
-        self._bus_dead = False
-        self._bus_failure: tuple[float, str] | None = None
-        self._last_status: ControllerStatus | None = None
-        self._fill_opens = self._vent_opens = 0
+        pairing = ReplyPairing(
+            builder,
+            self._finish,
+            dead_after_missed=opts.dead_after_missed,
+            gone=self.controller_gone,
+            on_never_answered=self._never_answered if opts.fast else None,
+        )
         samples = round(self.scenario.duration_s / period)
         setpoint_counter = 0
         last_setpoint: tuple[float, float] | None = None
         last_setpoint_t = -math.inf
         aborted = False
         wall_start = time.perf_counter()
-        self._t0 = wall_start
+        self._run = run = _Run(builder, pairing, state, t0=wall_start)
+        nan = math.nan
         try:
             for k in range(samples):
                 if stop is not None and stop.is_set():
                     aborted = True
                     break
                 t = k * period
-                deadline = self._t0 + t
+                deadline = run.t0 + t
                 if opts.fast:
-                    self._now = t
+                    run.now = t
                 else:
                     # Take replies until just before the deadline, leaving time to build the
                     # frame, so that the frame leaves on the deadline itself.
                     self._receive_until(deadline - self._guard_s)
-                self._expire_pending(k)
+                pairing.expire(k)
                 self._settle_bus_failure(final=False)
                 self._advance_to(t)
                 sp = self.scenario.setpoint.setpoint_lbf(t)
@@ -237,7 +264,8 @@ class ClosedLoop:
                                  setpoint_counter & 0xFF), t)
                     setpoint_counter += 1
                     last_setpoint, last_setpoint_t = (sp, self.deadband_lbf), t
-                out = model.observe(self._state)
+                plant = run.state
+                out = model.observe(plant)
                 reading = sensor.sample(t, out.reaction_force_n)
                 counter = k & 0xFF
                 frame = self.codec.encode(LoadCell(
@@ -245,38 +273,50 @@ class ClosedLoop:
                 if not opts.fast:
                     sleep_until(deadline, spin_s=self._spin_s)
                 sent_wall = self._send_message(frame, t)
-                kg_per_lbf = self._air_per_buoyancy(out.ambient_pressure_pa)
-                row = [t, sp, self.deadband_lbf, n_to_lbf(out.reaction_force_n),
-                       reading.force_lbf, math.nan, self._valves[0], self._valves[1],
-                       out.off_bottom, n_to_lbf(out.wet_weight_n),
-                       self._state.cylinder_air_kg, kg_per_lbf, math.nan,
-                       0.0 if opts.fast else sent_wall - deadline]
-                self._pending[counter] = (k, sent_wall, row)
+                fill, vent = run.valves
+                # The row as it reads if no reply comes; the reply fills in its own fields.
+                row = TraceRow(
+                    t_s=t,
+                    setpoint_lbf=sp,
+                    deadband_lbf=self.deadband_lbf,
+                    force_true_lbf=n_to_lbf(out.reaction_force_n),
+                    force_measured_lbf=reading.force_lbf,
+                    estimate_lbf=nan,
+                    fill=fill,
+                    vent=vent,
+                    off_bottom=out.off_bottom,
+                    wet_weight_lbf=n_to_lbf(out.wet_weight_n),
+                    cylinder_air_kg=plant.cylinder_air_kg,
+                    air_per_buoyancy_kg_per_lbf=self._air_per_buoyancy(out.ambient_pressure_pa),
+                    latency_s=nan,
+                    schedule_error_s=0.0 if opts.fast else sent_wall - deadline,
+                )
+                pairing.sent(counter, row, sent_s=sent_wall, k=k)
                 if opts.fast:
-                    self._await_reply(counter, t)
+                    self._await_reply(counter)
             else:
                 if not opts.fast:
-                    self._receive_until(self._t0 + samples * period)
-            self._expire_pending(samples + 1)
-            self._advance_to(samples * period if not aborted else self._state.t_s)
+                    self._receive_until(run.t0 + samples * period)
+            pairing.expire(samples + 1)
+            self._advance_to(samples * period if not aborted else run.state.t_s)
         except KeyboardInterrupt:
             aborted = True
-            self._expire_pending(None)
-        if self._bus_failure is not None:
+            pairing.expire(None)
+        if run.bus_failure is not None:
             time.sleep(0.2)  # the run is over: a dying process may now take its moment
         self._settle_bus_failure(final=True)
-        builder.final_cylinder_air_kg = self._state.cylinder_air_kg
+        builder.final_cylinder_air_kg = run.state.cylinder_air_kg
         record = builder.build(None if aborted else self.scenario.duration_s)
         return LoopResult(
             record=record,
-            rejected=self._rejected,
-            frames_sent=self._sent,
-            frames_received=self._received,
+            rejected=run.rejected,
+            frames_sent=run.sent,
+            frames_received=run.received,
             aborted=aborted,
             wall_s=time.perf_counter() - wall_start,
-            reaction_s=self._reaction_s,
-            late_replies=self._late_replies,
-            own_frames_seen=self._own_frames_seen,
+            reaction_s=run.reaction_s,
+            late_replies=pairing.late_replies,
+            own_frames_seen=run.own_frames_seen,
         )
 
     # -- plant ---------------------------------------------------------------------------------
@@ -293,20 +333,25 @@ class ClosedLoop:
         return self._air_per_buoyancy_kg_per_lbf
 
     def _advance_to(self, t_s: float) -> None:
-        state: PlantState = self._state
+        run = self._run
+        state: PlantState = run.state
         if t_s > state.t_s:
-            self._state = self.model.step(state, self._valves[0], self._valves[1], t_s - state.t_s)
+            fill, vent = run.valves
+            run.state = self.model.step(state, fill, vent, t_s - state.t_s)
 
     def _apply(self, fill: bool, vent: bool, t_s: float) -> None:
         """The valves change at ``t_s``: run the plant up to then on the old command."""
         self._advance_to(t_s)
-        if (fill, vent) != self._valves or not self.builder.valve_events:
-            if fill and not self._valves[0]:
-                self._fill_opens += 1
-            if vent and not self._valves[1]:
-                self._vent_opens += 1
-            self._valves = (fill, vent)
-            self.builder.valve_events.append((max(t_s, self._state.t_s), fill, vent))
+        run = self._run
+        valve_events = run.builder.valve_events
+        if (fill, vent) != run.valves or not valve_events:
+            was_fill, was_vent = run.valves
+            if fill and not was_fill:
+                run.fill_opens += 1
+            if vent and not was_vent:
+                run.vent_opens += 1
+            run.valves = (fill, vent)
+            valve_events.append((max(t_s, run.state.t_s), fill, vent))
 
     # -- bus -----------------------------------------------------------------------------------
 
@@ -318,21 +363,22 @@ class ClosedLoop:
         msg.timestamp = t_s
         msg.is_rx = False  # so the bus log tells the bench's frames from the controller's
         wall = time.perf_counter()
-        if self._bus_dead:
+        run = self._run
+        if run.bus_dead:
             return wall
         try:
             self.bus.send(msg)
         except can.CanError as error:
             self._bus_failed(error)
             return wall
-        self._sent += 1
+        run.sent += 1
         if self.on_frame is not None:
             self.on_frame(msg)
         return wall
 
     def _recv(self, timeout: float) -> can.Message | None:
         """``bus.recv`` that turns a broken bus into a recorded failure, not a crash."""
-        if self._bus_dead:
+        if self._run.bus_dead:
             if timeout > 0 and not self.options.fast:
                 time.sleep(timeout)
             return None
@@ -347,73 +393,65 @@ class ClosedLoop:
         # Let the plant run on with the valves as they were, and say which it was once known:
         # a killed process closes its end a moment before it can be reaped, and the loop must
         # not wait for that.
-        self._bus_dead = True
-        self._rejected["bus_errors"] += 1
-        if not self._dead:
-            self._dead = True
-            self._bus_failure = (self._state.t_s, f"the bus failed: {error}")
+        run = self._run
+        run.bus_dead = True
+        run.rejected["bus_errors"] += 1
+        if run.pairing.stop():
+            run.bus_failure = (run.state.t_s, f"the bus failed: {error}")
 
     def _settle_bus_failure(self, final: bool) -> None:
         """Record a pending bus failure as what the controller says happened, or, at the end,
         as the bus error itself."""
-        if self._bus_failure is None:
+        run = self._run
+        if run.bus_failure is None:
             return
-        t_s, fallback = self._bus_failure
+        t_s, fallback = run.bus_failure
         gone = self.controller_gone() if self.controller_gone is not None else None
         if gone is None and not final:
             return
-        self.builder.controller_failures.append((t_s, gone or fallback))
-        self._bus_failure = None
-
-    def _run_time(self, wall: float) -> float:
-        return self._now if self.options.fast else wall - self._t0
+        run.builder.controller_failures.append((t_s, gone or fallback))
+        run.bus_failure = None
 
     def _handle(self, msg: can.Message, wall: float) -> int | None:
         """Decode and act on one received frame; return the counter it answered, if any."""
-        self._received += 1
-        run_t = self._run_time(wall)
+        run = self._run
+        fast = self.options.fast
+        run.received += 1
+        run_t = run.now if fast else wall - run.t0
         frame_type = self._ids.get(msg.arbitration_id)
         if frame_type is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
             if msg.is_error_frame:
-                self._rejected["error_frame"] += 1
+                run.rejected["error_frame"] += 1
             elif msg.arbitration_id in self._own_ids and not msg.is_extended_id:
                 # udp_multicast loops a node's own frames back to it: not a bad frame.
-                self._own_frames_seen += 1
+                run.own_frames_seen += 1
             else:
-                self._rejected["unknown_id"] += 1
+                run.rejected["unknown_id"] += 1
             self._log(msg, run_t)
             return None
         try:
             frame = self.codec.decode(msg)
         except FrameError as error:
-            self._rejected[error.kind] += 1
+            run.rejected[error.kind] += 1
             self._log(msg, run_t)
             return None
         if isinstance(frame, ControllerStatus):
-            at = run_t + (self.options.controller_latency_s if self.options.fast else 0.0)
-            self.builder.heartbeats.append(at)
-            self._last_status = frame
+            at = run_t + (self.options.controller_latency_s if fast else 0.0)
+            run.builder.heartbeats.append(at)
+            run.last_status = frame
             self._log(msg, at)
             return None
-        pending = self._pending.pop(frame.echo_counter, None)
-        apply_at = self._now + self.options.controller_latency_s if self.options.fast else run_t
+        pending = run.pairing.reply(frame)
+        apply_at = run.now + self.options.controller_latency_s if fast else run_t
         self._log(msg, apply_at)
         self._apply(frame.fill, frame.vent, apply_at)
-        if not self.options.fast:
-            self._reaction_s.append(time.perf_counter() - wall)
+        if not fast:
+            run.reaction_s.append(time.perf_counter() - wall)
         if pending is None:
-            if frame.echo_counter in self._expired:
-                self._late_replies += 1  # answered after the next frame left: already missed
-            elif frame.mode is not ValveMode.WATCHDOG:  # a watchdog close echoes on purpose
-                self.builder.counter_mismatches += 1
             return None
-        self._answered += 1
-        _, sent_wall, row = pending
-        row[5] = frame.estimate_lbf
-        row[6], row[7] = frame.fill, frame.vent
-        row[12] = wall - sent_wall
-        self._finish(row)
-        self._consecutive_missed = 0
+        self._finish(pending.row._replace(
+            estimate_lbf=frame.estimate_lbf, fill=frame.fill, vent=frame.vent,
+            latency_s=wall - pending.sent_s))
         return frame.echo_counter
 
     def _log(self, msg: can.Message, t_s: float) -> None:
@@ -421,9 +459,10 @@ class ClosedLoop:
             msg.timestamp = t_s
             self.on_frame(msg)
 
-    def _await_reply(self, counter: int, t_s: float) -> None:
+    def _await_reply(self, counter: int) -> None:
         """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""
-        timeout = 0.0 if self._dead else self.options.reply_timeout_s
+        pairing = self._run.pairing
+        timeout = 0.0 if pairing.dead else self.options.reply_timeout_s
         deadline = time.perf_counter() + timeout
         while True:
             remaining = deadline - time.perf_counter()
@@ -434,7 +473,7 @@ class ClosedLoop:
                 # A heartbeat is sent before the reply, so it has been handled already; any
                 # other frame waits for the next sample instead of costing a poll here.
                 return
-        self._expire_pending(None)
+        pairing.expire(None)
 
     def _receive_until(self, deadline_wall: float) -> None:
         """Realtime: take frames as they come until ``deadline_wall``."""
@@ -446,87 +485,65 @@ class ClosedLoop:
             if msg is not None:
                 self._handle(msg, time.perf_counter())
 
-    def _expire_pending(self, before_k: int | None) -> None:
-        """Rows whose reply did not come in time are finished as missed replies."""
-        for counter, (k, _, row) in list(self._pending.items()):
-            if before_k is None or k < before_k:
-                del self._pending[counter]
-                self._expired[counter] = None
-                if len(self._expired) > 16:
-                    del self._expired[next(iter(self._expired))]
-                self._consecutive_missed += 1
-                self._finish(row)
-                self._check_alive(row[0])
-
-    def _check_alive(self, t_s: float) -> None:
-        if self._dead:
-            return
-        gone = self.controller_gone() if self.controller_gone else None
-        if gone is None and self._consecutive_missed < self.options.dead_after_missed:
-            return
-        if self.options.fast and not self._answered:
-            mismatched = self.builder.counter_mismatches
-            if gone:
-                why = f"; the controller {gone}"
-            elif mismatched:
-                why = (f"; {mismatched} ValveCmd frames came, but none echoed the counter of "
-                       "the LoadCell frame it answers. A controller that does not honour the "
-                       "reply contract can only be run with --realtime")
-            else:
-                why = (". Is the controller on this bus? One that does not answer every frame "
-                       "can only be run with --realtime")
-            raise ControllerError(
-                "no ValveCmd answered the first "
-                f"{self._consecutive_missed} LoadCell frames (waited "
-                f"{self.options.reply_timeout_s:g} s for each). In --fast mode the bench waits "
-                "for a ValveCmd echoing each LoadCell counter (the reply contract, "
-                "docs/protocol.md)" + why
-            )
-        self._dead = True
-        how = gone or (
-            f"stopped answering: no ValveCmd for {self._consecutive_missed} consecutive "
-            "LoadCell frames"
+    def _never_answered(self, gone: str | None) -> None:
+        """Fast mode: the dead rule fired before any LoadCell frame was answered."""
+        pairing = self._run.pairing
+        mismatched = pairing.counter_mismatches
+        if gone:
+            why = f"; the controller {gone}"
+        elif mismatched:
+            why = (f"; {mismatched} ValveCmd frames came, but none echoed the counter of "
+                   "the LoadCell frame it answers. A controller that does not honour the "
+                   "reply contract can only be run with --realtime")
+        else:
+            why = (". Is the controller on this bus? One that does not answer every frame "
+                   "can only be run with --realtime")
+        raise ControllerError(
+            "no ValveCmd answered the first "
+            f"{pairing.consecutive_missed} LoadCell frames (waited "
+            f"{self.options.reply_timeout_s:g} s for each). In --fast mode the bench waits "
+            "for a ValveCmd echoing each LoadCell counter (the reply contract, "
+            "docs/protocol.md)" + why
         )
-        self.builder.controller_failures.append((t_s, how))
 
-    def _finish(self, row: list) -> None:
-        finished = tuple(row)
-        if math.isnan(finished[12]):
-            self._missed_total += 1
-        self._last_row = finished
-        self.builder.add_row(finished)
+    def _finish(self, row: TraceRow) -> None:
+        run = self._run
+        run.last_row = row
+        run.builder.add_row(row)
         if self.on_sample is not None:
-            self.on_sample(finished)
+            self.on_sample(row)
 
     def snapshot(self) -> Snapshot:
         """The loop's latest state, built on the caller's thread from references the loop
         swaps atomically: a dashboard never slows the loop down or blocks it."""
-        row = self._last_row
+        run = self._run
+        row = run.last_row if run is not None else None
         if row is None:
             return Snapshot(duration_s=self.scenario.duration_s)
-        builder = self.builder
-        cylinder = row[10]
-        status = self._last_status
+        builder = run.builder
+        cylinder = row.cylinder_air_kg
+        status = run.last_status
+        fill, vent = run.valves
         return Snapshot(
-            t_s=row[0],
+            t_s=row.t_s,
             duration_s=self.scenario.duration_s,
-            setpoint_lbf=row[1],
-            deadband_lbf=row[2],
-            force_true_lbf=row[3],
-            force_measured_lbf=row[4],
-            estimate_lbf=row[5],
-            fill=self._valves[0],
-            vent=self._valves[1],
-            fill_opens=self._fill_opens,
-            vent_opens=self._vent_opens,
-            off_bottom=row[8],
+            setpoint_lbf=row.setpoint_lbf,
+            deadband_lbf=row.deadband_lbf,
+            force_true_lbf=row.force_true_lbf,
+            force_measured_lbf=row.force_measured_lbf,
+            estimate_lbf=row.estimate_lbf,
+            fill=fill,
+            vent=vent,
+            fill_opens=run.fill_opens,
+            vent_opens=run.vent_opens,
+            off_bottom=row.off_bottom,
             cylinder_fraction=cylinder / builder.initial_cylinder_air_kg,
             air_used_g=(builder.initial_cylinder_air_kg - cylinder) * 1e3,
-            latency_ms=row[12] * 1e3,
-            schedule_error_us=row[13] * 1e6,
-            missed_replies=self._missed_total,
-            frames_sent=self._sent,
-            frames_received=self._received,
-            rejected=dict(self._rejected),
+            latency_ms=row.latency_s * 1e3,
+            schedule_error_us=row.schedule_error_s * 1e6,
+            missed_replies=run.pairing.missed,
+            frames_sent=run.sent,
+            frames_received=run.received,
+            rejected=dict(run.rejected),
             controller_state=status.state.name if status else "?",
         )

@@ -15,13 +15,13 @@ from typing import Any
 
 import can
 
-from hil.checks.builder import BOOL_COLUMNS, COLUMNS
 from hil.errors import ConfigError
+from hil.trace import BOOL_COLUMNS, COLUMNS, INDEX, TraceRow
 
 TRACE_NAME = "trace.csv"
 REPORT_NAME = "report.json"
-_BOOL_INDEX = tuple(i for i, name in enumerate(COLUMNS) if name in BOOL_COLUMNS)
-_NAN_INDEX = tuple(COLUMNS.index(name) for name in ("estimate_lbf", "latency_s"))
+_BOOL_INDEX = tuple(INDEX[name] for name in COLUMNS if name in BOOL_COLUMNS)
+_NAN_INDEX = tuple(INDEX[name] for name in ("estimate_lbf", "latency_s"))
 
 
 class Recorder:
@@ -55,10 +55,11 @@ class Recorder:
         self._bus_log = can.Logger(str(self.bus_log_path))
         self._closed = False
 
-    def on_sample(self, row: tuple) -> None:
+    def on_sample(self, row: TraceRow) -> None:
         """One finished trace row: booleans as 0/1, a value that does not exist as empty."""
-        # Once per sample in the loop: index the few special columns instead of formatting
-        # every cell in Python (csv writes floats with repr, which round-trips exactly).
+        # Once per sample in the loop: index the few special columns (by name, through INDEX)
+        # instead of formatting every cell in Python (csv writes floats with repr, which
+        # round-trips exactly).
         cells = list(row)
         for i in _BOOL_INDEX:
             cells[i] = 1 if cells[i] else 0

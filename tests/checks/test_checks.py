@@ -10,6 +10,7 @@ import pytest
 from hil.checks import Outcome, Verdict, evaluate, resolve_limits, verdict
 from hil.checks.builder import RecordBuilder
 from hil.errors import ConfigError
+from hil.trace import TraceRow
 
 T = 0.1
 
@@ -22,10 +23,13 @@ def record(force, setpoint=30.0, deadband=2.0, *, events=(), latency=1e-3, sched
     builder = RecordBuilder(clock, T, 2.0, 30.0)
     for k in range(n):
         est = force[k] if estimate is None else estimate[k]
-        builder.add_row((k * T, sp[k], deadband, force[k], force[k], est, False, False,
-                         force[k] <= 0, 60.0, 2.0 - used_kg * k / n, 0.000855,
-                         latency[k] if np.ndim(latency) else latency,
-                         schedule[k] if np.ndim(schedule) else schedule))
+        builder.add_row(TraceRow(
+            t_s=k * T, setpoint_lbf=sp[k], deadband_lbf=deadband, force_true_lbf=force[k],
+            force_measured_lbf=force[k], estimate_lbf=est, fill=False, vent=False,
+            off_bottom=force[k] <= 0, wet_weight_lbf=60.0,
+            cylinder_air_kg=2.0 - used_kg * k / n, air_per_buoyancy_kg_per_lbf=0.000855,
+            latency_s=latency[k] if np.ndim(latency) else latency,
+            schedule_error_s=schedule[k] if np.ndim(schedule) else schedule))
     builder.valve_events.extend(events)
     builder.heartbeats.extend(k * T for k in range(0, n, heartbeat_every))
     builder.final_cylinder_air_kg = 2.0 - used_kg

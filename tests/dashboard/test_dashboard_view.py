@@ -8,10 +8,10 @@ import math
 import pytest
 from rich.console import Console
 
-from hil.checks.builder import COLUMNS
 from hil.dashboard import Dashboard, compact, trend_lines
 from hil.observer import observe_log
 from hil.runner.run import RunOptions, run_bench
+from hil.trace import TraceRow
 
 NAN = math.nan
 
@@ -80,9 +80,13 @@ def test_the_view_of_a_bus_log_says_what_the_bus_cannot_tell(tmp_path):
     assert "controller RUN" in frame
 
 
-def _row(t, setpoint, true, fill=False, vent=False):
-    return (t, setpoint, 2.5, true, true + 0.5, true - 0.2, fill, vent, False, 60.0, 2.7, 0.86,
-            0.002, 0.0)
+def _row(t, setpoint, true, fill=False, vent=False, *, measured=None, estimate=None):
+    return TraceRow(
+        t_s=t, setpoint_lbf=setpoint, deadband_lbf=2.5, force_true_lbf=true,
+        force_measured_lbf=true + 0.5 if measured is None else measured,
+        estimate_lbf=true - 0.2 if estimate is None else estimate, fill=fill, vent=vent,
+        off_bottom=False, wet_weight_lbf=60.0, cylinder_air_kg=2.7,
+        air_per_buoyancy_kg_per_lbf=0.86, latency_s=0.002, schedule_error_s=0.0)
 
 
 def test_trend_puts_the_force_where_it_is_and_the_valves_beneath():
@@ -110,9 +114,9 @@ def test_trend_puts_the_force_where_it_is_and_the_valves_beneath():
 
 
 def test_trend_without_true_force_and_before_the_first_sample():
-    rows = [(k * 0.1, 30.0, 2.5, NAN, 31.0, 30.5, False, False, False, NAN, NAN, NAN, 0.01,
-             0.0) for k in range(100)]
-    assert len(rows[0]) == len(COLUMNS)
+    rows = [_row(k * 0.1, 30.0, NAN, measured=31.0, estimate=30.5)._replace(
+        wet_weight_lbf=NAN, cylinder_air_kg=NAN, air_per_buoyancy_kg_per_lbf=NAN, latency_s=0.01)
+        for k in range(100)]
     lines = trend_lines(rows, width=60, height=8, has_true_force=False)
     text = "\n".join(line.plain for line in lines)
     assert "●" not in text and "•" in text and "no true force" in text

@@ -1,0 +1,45 @@
+"""The trace row: one sample of a run, by name.
+
+:class:`TraceRow` is the one declaration of what a sample holds. The column names of
+``trace.csv`` (:data:`COLUMNS`), which of them are booleans (:data:`BOOL_COLUMNS`), the
+:class:`~hil.checks.builder.RecordBuilder`'s arrays and the dashboard's columns all derive from
+it, so a column is added here and nowhere else, and no module reads or patches a row by position.
+
+A named tuple rather than a dataclass: the real-time loop builds one per sample, a tuple is the
+cheapest object that can carry names, and numpy turns a list of them into a 2-D array as it would
+plain tuples.
+"""
+
+from typing import NamedTuple
+
+
+class TraceRow(NamedTuple):
+    """One sample: what the bench sent, what the plant did and how the controller answered.
+
+    Where the bus cannot know a value (the true force seen by a bystander, the reply to a
+    LoadCell frame that was never answered) it is NaN.
+    """
+
+    t_s: float  #: the sample time (run time)
+    setpoint_lbf: float  #: the setpoint in force at the sample
+    deadband_lbf: float  #: the deadband sent to the controller
+    force_true_lbf: float  #: the plant's true reaction force
+    force_measured_lbf: float  #: what the load cell sent
+    estimate_lbf: float  #: the controller's estimate in its reply (NaN: no reply)
+    fill: bool  #: the fill valve after the reply (as before it, if none came)
+    vent: bool  #: the vent valve, likewise
+    off_bottom: bool  #: the vehicle has lifted off the seafloor
+    wet_weight_lbf: float  #: the vehicle's weight in water
+    cylinder_air_kg: float  #: air left in the supply cylinder
+    air_per_buoyancy_kg_per_lbf: float  #: air it takes for one lbf of buoyancy at this depth
+    latency_s: float  #: LoadCell sent to its ValveCmd received, wall clock (NaN: missed)
+    schedule_error_s: float  #: how late the LoadCell left against its deadline
+
+
+#: The columns of ``trace.csv`` (its header) and of a record, in order.
+COLUMNS: tuple[str, ...] = TraceRow._fields
+#: The columns that hold booleans (written 0/1).
+BOOL_COLUMNS: frozenset[str] = frozenset(
+    name for name, kind in TraceRow.__annotations__.items() if kind is bool)
+#: Column name → its index, for code that holds rows as a 2-D array (one column per name).
+INDEX: dict[str, int] = {name: i for i, name in enumerate(COLUMNS)}

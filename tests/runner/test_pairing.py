@@ -1,0 +1,166 @@
+"""Reply pairing on its own: what answers, what is late, what mismatches, when a controller is
+stopped. The closed loop and the bus observer both judge replies through this one object."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from hil.checks.builder import RecordBuilder
+from hil.protocol import ValveCmd, ValveMode
+from hil.runner.pairing import DEAD_AFTER_MISSED, REMEMBER_EXPIRED, ReplyPairing
+from hil.trace import TraceRow
+
+NAN = math.nan
+
+
+def _row(t_s: float) -> TraceRow:
+    return TraceRow(
+        t_s=t_s, setpoint_lbf=30.0, deadband_lbf=1.25, force_true_lbf=30.0,
+        force_measured_lbf=30.2, estimate_lbf=NAN, fill=False, vent=False, off_bottom=False,
+        wet_weight_lbf=60.0, cylinder_air_kg=2.0, air_per_buoyancy_kg_per_lbf=0.00086,
+        latency_s=NAN, schedule_error_s=0.0)
+
+
+def _cmd(counter: int, mode: ValveMode = ValveMode.REGULATE, fill: bool = False) -> ValveCmd:
+    return ValveCmd(fill=fill, vent=False, mode=mode, echo_counter=counter, estimate_lbf=29.9)
+
+
+class _Bench:
+    """A pairing as the loop uses it: missed rows collected, one LoadCell per sample."""
+
+    def __init__(self, **kwargs):
+        self.builder = RecordBuilder("fast", 0.1, 2.0, 30.0)
+        self.missed: list[TraceRow] = []
+        self.pairing = ReplyPairing(self.builder, self.missed.append, **kwargs)
+
+    def send(self, k: int) -> None:
+        self.pairing.expire(k)
+        self.pairing.sent(k & 0xFF, _row(k * 0.1), sent_s=100.0 + k, k=k)
+
+
+def test_a_reply_answers_its_frame_and_resets_the_misses():
+    bench = _Bench()
+    bench.send(0)
+    bench.send(1)  # frame 0 expires unanswered
+    assert [r.t_s for r in bench.missed] == [0.0]
+    assert bench.pairing.consecutive_missed == 1
+    pending = bench.pairing.reply(_cmd(1))
+    assert pending is not None
+    assert pending.k == 1 and pending.sent_s == 101.0 and pending.row.t_s == pytest.approx(0.1)
+    assert bench.pairing.answered == 1 and bench.pairing.missed == 1
+    assert bench.pairing.consecutive_missed == 0
+    assert not bench.pairing.pending
+    # The same counter again answers nothing: nobody waits for it any more, and it never
+    # expired, so it is a counter mismatch.
+    assert bench.pairing.reply(_cmd(1)) is None
+    assert bench.pairing.counter_mismatches == bench.builder.counter_mismatches == 1
+    assert bench.pairing.late_replies == 0
+
+
+def test_a_reply_after_its_frame_expired_is_late_not_a_mismatch():
+    bench = _Bench()
+    bench.send(0)
+    bench.send(1)
+    assert bench.pairing.reply(_cmd(0)) is None
+    assert bench.pairing.late_replies == 1
+    assert bench.pairing.counter_mismatches == 0
+    assert bench.pairing.missed == 1 and bench.pairing.answered == 0
+    assert 1 in bench.pairing.pending  # the late reply does not answer the next frame
+
+
+def test_late_replies_are_recognised_for_the_last_few_expired_counters_only():
+    bench = _Bench(dead_after_missed=1000)
+    for k in range(REMEMBER_EXPIRED + 2):
+        bench.send(k)
+    # Counters 0 .. REMEMBER_EXPIRED have expired; only the newest REMEMBER_EXPIRED are kept.
+    assert bench.pairing.reply(_cmd(REMEMBER_EXPIRED)) is None
+    assert bench.pairing.late_replies == 1
+    assert bench.pairing.reply(_cmd(0)) is None
+    assert bench.pairing.late_replies == 1 and bench.pairing.counter_mismatches == 1
+
+
+def test_a_counter_nobody_sent_is_a_mismatch_but_a_watchdog_close_is_not():
+    bench = _Bench()
+    bench.send(0)
+    assert bench.pairing.reply(_cmd(77)) is None
+    assert bench.pairing.counter_mismatches == 1
+    # A watchdog close echoes the last counter it saw, whatever it is: exempt.
+    assert bench.pairing.reply(_cmd(78, ValveMode.WATCHDOG)) is None
+    assert bench.pairing.counter_mismatches == 1 and bench.pairing.late_replies == 0
+    assert 0 in bench.pairing.pending  # neither touched the frame that is waiting
+
+
+def test_the_controller_is_stopped_after_the_consecutive_misses_once():
+    bench = _Bench()
+    bench.send(0)
+    assert bench.pairing.reply(_cmd(0)) is not None  # it answered once: not "never answered"
+    for k in range(1, DEAD_AFTER_MISSED + 1):
+        bench.send(k)
+    assert bench.pairing.consecutive_missed == DEAD_AFTER_MISSED - 1
+    assert not bench.pairing.dead and not bench.builder.controller_failures
+    bench.send(DEAD_AFTER_MISSED + 1)  # the tenth consecutive miss
+    assert bench.pairing.dead
+    assert bench.builder.controller_failures == [(pytest.approx(DEAD_AFTER_MISSED * 0.1), (
+        f"stopped answering: no ValveCmd for {DEAD_AFTER_MISSED} consecutive LoadCell frames"))]
+    for k in range(DEAD_AFTER_MISSED + 2, DEAD_AFTER_MISSED + 30):
+        bench.send(k)
+    assert len(bench.builder.controller_failures) == 1  # recorded once
+    # An answer resets the count, as the bench's own rule does, but a stopped controller
+    # stays stopped: the run records when it stopped, not a recovery.
+    assert bench.pairing.reply(_cmd((DEAD_AFTER_MISSED + 29) & 0xFF)) is not None
+    assert bench.pairing.consecutive_missed == 0 and bench.pairing.dead
+
+
+def test_the_dead_rule_takes_the_callers_word_and_its_threshold():
+    gone: list[str | None] = [None]
+    bench = _Bench(dead_after_missed=3, gone=lambda: gone[0], seen_by=" (seen on the bus)")
+    bench.send(0)
+    bench.send(1)
+    bench.send(2)
+    assert not bench.pairing.dead
+    bench.send(3)
+    assert bench.builder.controller_failures == [(pytest.approx(0.2), (
+        "stopped answering: no ValveCmd for 3 consecutive LoadCell frames (seen on the bus)"))]
+
+    early = _Bench(gone=lambda: gone[0])
+    early.send(0)
+    gone[0] = "exited with code 3"
+    early.send(1)  # one miss, but the caller knows the process is gone
+    assert early.pairing.dead
+    assert early.builder.controller_failures == [(0.0, "exited with code 3")]
+
+
+def test_a_controller_that_never_answered_goes_to_the_callers_verdict():
+    said: list[str | None] = []
+
+    def never_answered(gone: str | None) -> None:
+        said.append(gone)
+        raise RuntimeError("lock-step needs the reply contract")
+
+    bench = _Bench(dead_after_missed=2, on_never_answered=never_answered)
+    bench.send(0)
+    bench.send(1)
+    with pytest.raises(RuntimeError, match="reply contract"):
+        bench.send(2)
+    assert said == [None]
+    assert not bench.builder.controller_failures
+
+
+def test_stop_marks_the_controller_stopped_once_and_records_nothing():
+    bench = _Bench()
+    assert bench.pairing.stop() is True
+    assert bench.pairing.stop() is False
+    for k in range(DEAD_AFTER_MISSED + 5):
+        bench.send(k)
+    assert bench.pairing.dead and not bench.builder.controller_failures
+
+
+def test_expire_all_finishes_every_pending_frame_oldest_first():
+    bench = _Bench()
+    for k in range(3):
+        bench.pairing.sent(k, _row(k * 0.1), sent_s=float(k), k=k)
+    bench.pairing.expire(None)
+    assert [r.t_s for r in bench.missed] == pytest.approx([0.0, 0.1, 0.2])
+    assert not bench.pairing.pending and bench.pairing.missed == 3
