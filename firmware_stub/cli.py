@@ -25,7 +25,7 @@ from firmware_stub.controllers import (
     PAPER_Q_LBF2,
     PAPER_R_LBF2,
 )
-from firmware_stub.node import HEARTBEAT_S, WATCHDOG_S, ControllerNode
+from firmware_stub.node import DEFAULT_DEADBAND_LBF, HEARTBEAT_S, WATCHDOG_S, ControllerNode
 from hil.errors import HilError
 
 PROG = "firmware-stub"
@@ -70,9 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--deadband",
         type=_number(0.0),
-        default=1.25,
+        default=DEFAULT_DEADBAND_LBF,
         metavar="LBF",
-        help="deadband until a Setpoint frame brings one (default: 1.25)",
+        help=f"deadband until a Setpoint frame brings one (default: {DEFAULT_DEADBAND_LBF:g})",
     )
     parser.add_argument(
         "--setpoint",
@@ -91,14 +91,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=_number(0.0),
         default=DEFAULT_FILL_RATE_LBF_PER_S,
         metavar="LBF_PER_S",
-        help="Kalman model: force change per second of open fill valve (default: 6.0)",
+        help="Kalman model: force change per second of open fill valve "
+        f"(default: {DEFAULT_FILL_RATE_LBF_PER_S:.1f})",
     )
     parser.add_argument(
         "--kf-vent-rate",
         type=_number(0.0),
         default=DEFAULT_VENT_RATE_LBF_PER_S,
         metavar="LBF_PER_S",
-        help="Kalman model: force change per second of open vent valve (default: 6.0)",
+        help="Kalman model: force change per second of open vent valve "
+        f"(default: {DEFAULT_VENT_RATE_LBF_PER_S:.1f})",
     )
     parser.add_argument(
         "--sample-period", type=_number(0.0, strict=True), default=None, metavar="S",

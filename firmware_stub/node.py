@@ -34,7 +34,15 @@ from typing import Self
 
 import can
 
-from firmware_stub.controllers import Estimator, bang_bang, make_estimator
+from firmware_stub.controllers import (
+    DEFAULT_FILL_RATE_LBF_PER_S,
+    DEFAULT_VENT_RATE_LBF_PER_S,
+    PAPER_Q_LBF2,
+    PAPER_R_LBF2,
+    Estimator,
+    bang_bang,
+    make_estimator,
+)
 from hil.errors import BusError
 from hil.protocol import (
     Codec,
@@ -53,6 +61,8 @@ log = logging.getLogger(__name__)
 
 WATCHDOG_S = 0.5
 HEARTBEAT_S = 1.0
+#: The deadband a stub holds until a Setpoint frame brings one.
+DEFAULT_DEADBAND_LBF = 1.25
 STATUS_EVERY = 10  # accepted LoadCell frames per heartbeat: 1 Hz at the 10 Hz LoadCell cycle
 _SATURATE = 255
 
@@ -332,13 +342,13 @@ class ControllerNode:
         bus: can.BusABC,
         *,
         controller: str = "kf",
-        deadband_lbf: float = 1.25,
+        deadband_lbf: float = DEFAULT_DEADBAND_LBF,
         setpoint_lbf: float | None = None,
         ma_window: int = 20,
-        kf_q: float = 0.001,
-        kf_r: float = 4.80,
-        kf_fill_rate_lbf_per_s: float = 6.0,
-        kf_vent_rate_lbf_per_s: float = 6.0,
+        kf_q: float = PAPER_Q_LBF2,
+        kf_r: float = PAPER_R_LBF2,
+        kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S,
+        kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S,
         watchdog_s: float = WATCHDOG_S,
         heartbeat_s: float = HEARTBEAT_S,
         codec: Codec | None = None,

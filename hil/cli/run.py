@@ -18,7 +18,7 @@ from hil.checks import Outcome
 from hil.cli import exit_code
 from hil.cli.argtypes import non_negative_float, non_negative_int, positive_float
 from hil.runner.controller import CONTROLLERS
-from hil.runner.loop import ClosedLoop
+from hil.runner.loop import CONTROLLER_LATENCY_S, ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
 from hil.scenarios import known_scenarios
 
@@ -46,8 +46,10 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=positive_float, metavar="S",
                         help="cut the scenario short after S seconds")
     parser.add_argument("--plant", metavar="PROFILE", help="plant profile over the scenario's")
-    parser.add_argument("--latency-ms", type=non_negative_float, default=10.0,
-                        help="fast mode: modelled controller latency (default 10 ms)")
+    parser.add_argument("--latency-ms", type=non_negative_float,
+                        default=CONTROLLER_LATENCY_S * 1000.0,
+                        help="fast mode: modelled controller latency "
+                        f"(default {CONTROLLER_LATENCY_S * 1000.0:g} ms)")
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:

@@ -24,6 +24,7 @@ from typing import Any
 import can
 import pytest
 
+from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_RATE_LBF_PER_S
 from hil.bus import open_bus
 from hil.checks import Measurement
 from hil.plant.model import PlantModel
@@ -227,7 +228,8 @@ def hil_link(request: pytest.FixtureRequest) -> Iterator[Callable[..., HilLink]]
 
     def link(
         controller: str | None = None, *, deadband_lbf: float = 5.0,
-        kf_fill_rate_lbf_per_s: float = 6.0, kf_vent_rate_lbf_per_s: float = 6.0,
+        kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S,
+        kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S,
     ) -> HilLink:
         kind = session.controller_for(item, controller)
         settings = StubSettings(kind if kind != "external" else "kf", deadband_lbf,

@@ -27,6 +27,7 @@ import numpy as np
 
 from hil.protocol import Codec, ControllerStatus, FrameError, LoadCell, ValveCmd, ValveMode
 from hil.runner.controller import ControllerUnderTest
+from hil.runner.loop import REPLY_TIMEOUT_S
 
 
 @dataclass
@@ -121,7 +122,7 @@ class HilLink:
             self._on_close()
 
     def play(
-        self, messages: Iterable[can.Message], *, reply_timeout_s: float = 0.5
+        self, messages: Iterable[can.Message], *, reply_timeout_s: float = REPLY_TIMEOUT_S
     ) -> Playback:
         """Send ``messages`` to the controller (only the bench's and the mission's frames: the
         controller's own in a recorded log are left out) and collect its answers.

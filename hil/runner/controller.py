@@ -22,6 +22,11 @@ from dataclasses import dataclass
 
 import can
 
+from firmware_stub.controllers import (
+    DEFAULT_DT_S,
+    DEFAULT_FILL_RATE_LBF_PER_S,
+    DEFAULT_VENT_RATE_LBF_PER_S,
+)
 from hil.bus import open_bus
 from hil.errors import ControllerError
 from hil.protocol import Codec
@@ -37,9 +42,9 @@ class StubSettings:
 
     controller: str
     deadband_lbf: float
-    kf_fill_rate_lbf_per_s: float = 6.0
-    kf_vent_rate_lbf_per_s: float = 6.0
-    sample_period_s: float = 0.1  # the load cell's, from the plant profile
+    kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
+    kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
+    sample_period_s: float = DEFAULT_DT_S  # the load cell's, from the plant profile
 
     def argv(self) -> list[str]:
         return [

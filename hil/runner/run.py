@@ -22,13 +22,20 @@ from typing import Any
 
 import numpy as np
 
+from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_RATE_LBF_PER_S
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import Codec, load_codec
 from hil.runner.controller import StubSettings, open_bench_bus
-from hil.runner.loop import ClosedLoop, LoopOptions, LoopResult
+from hil.runner.loop import (
+    CONTROLLER_LATENCY_S,
+    REPLY_TIMEOUT_S,
+    ClosedLoop,
+    LoopOptions,
+    LoopResult,
+)
 from hil.runner.realtime import (
     configure_realtime,
     gc_paused,
@@ -74,12 +81,12 @@ class RunOptions:
     duration_s: float | None = None
     out_dir: Path | None = None
     bus_log: str = "bus.blf"
-    controller_latency_s: float = 0.01
-    reply_timeout_s: float = 0.5
+    controller_latency_s: float = CONTROLLER_LATENCY_S
+    reply_timeout_s: float = REPLY_TIMEOUT_S
     limits: dict[str, float] = field(default_factory=dict)
     plant: str | None = None
-    kf_fill_rate_lbf_per_s: float = 6.0
-    kf_vent_rate_lbf_per_s: float = 6.0
+    kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
+    kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
 
 
 @dataclass
