@@ -209,12 +209,9 @@ class BusObserver(can.Listener):
                 self._vent_opens += 1
             self._valves = (fill, vent)
             self.builder.valve_events.append((t_s, fill, vent))
-        pending = self.pairing.reply(frame)
-        if pending is None:
-            return
-        self._finish(pending.row._replace(
-            estimate_lbf=frame.estimate_lbf, fill=fill, vent=vent,
-            latency_s=t_s - pending.sent_s))
+        answered = self.pairing.reply(frame, t_s)
+        if answered is not None:
+            self._finish(answered)
 
     def _finish(self, row: TraceRow) -> None:
         self._last_row = row

@@ -250,8 +250,11 @@ class ClosedLoop:
                     # Take replies until just before the deadline, leaving time to build the
                     # frame, so that the frame leaves on the deadline itself.
                     self._receive_until(deadline - self._guard_s)
-                pairing.expire(k)
-                self._settle_bus_failure(final=False)
+                # Both are empty on most samples; the checks here spare two calls per sample.
+                if pairing.pending:
+                    pairing.expire(k)
+                if run.bus_failure is not None:
+                    self._settle_bus_failure(final=False)
                 self._advance_to(t)
                 sp = self.scenario.setpoint.setpoint_lbf(t)
                 if (sp, self.deadband_lbf) != last_setpoint or (
@@ -441,17 +444,15 @@ class ClosedLoop:
             run.last_status = frame
             self._log(msg, at)
             return None
-        pending = run.pairing.reply(frame)
+        answered = run.pairing.reply(frame, wall)
         apply_at = run.now + self.options.controller_latency_s if fast else run_t
         self._log(msg, apply_at)
         self._apply(frame.fill, frame.vent, apply_at)
         if not fast:
             run.reaction_s.append(time.perf_counter() - wall)
-        if pending is None:
+        if answered is None:
             return None
-        self._finish(pending.row._replace(
-            estimate_lbf=frame.estimate_lbf, fill=frame.fill, vent=frame.vent,
-            latency_s=wall - pending.sent_s))
+        self._finish(answered)
         return frame.echo_counter
 
     def _log(self, msg: can.Message, t_s: float) -> None:

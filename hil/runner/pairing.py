@@ -29,7 +29,6 @@ Where the no-false-pass work (issue 13) goes, so that it is written once for bot
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
 
 from hil.checks.builder import RecordBuilder
 from hil.protocol import ValveCmd, ValveMode
@@ -40,14 +39,6 @@ from hil.trace import TraceRow
 DEAD_AFTER_MISSED = 10
 #: How many expired counters a late reply is still recognised by (older ones are mismatches).
 REMEMBER_EXPIRED = 16
-
-class Pending(NamedTuple):
-    """A LoadCell frame awaiting its reply."""
-
-    k: int  #: the sample index it was sent for (what :meth:`ReplyPairing.expire` compares)
-    sent_s: float  #: when it was sent, on the caller's clock (the reply's latency is from here)
-    row: TraceRow  #: the sample's row as it reads if no reply comes
-
 
 class ReplyPairing:
     """Pairs replies with the frames they answer, counts what answers nothing, and applies the
@@ -65,7 +56,8 @@ class ReplyPairing:
         seen_by: appended to the failure's description (e.g. " (seen on the bus)").
 
     Attributes (read them; only the pairing writes them):
-        pending: counter → :class:`Pending`, oldest first.
+        pending: counter → (sample index, time sent, the sample's row as it reads if no reply
+            comes), oldest first: the frames awaiting their reply.
         answered: frames answered.
         missed: frames whose reply did not come (late replies included).
         consecutive_missed: missed since the last answer.
@@ -85,7 +77,8 @@ class ReplyPairing:
     ):
         self.builder = builder
         self.dead_after_missed = dead_after_missed
-        self.pending: dict[int, Pending] = {}
+        # Plain tuples: one is made per sample in the real-time loop.
+        self.pending: dict[int, tuple[int, float, TraceRow]] = {}
         self.answered = 0
         self.missed = 0
         self.consecutive_missed = 0
@@ -103,12 +96,16 @@ class ReplyPairing:
         return self.builder.counter_mismatches
 
     def sent(self, counter: int, row: TraceRow, *, sent_s: float, k: int = 0) -> None:
-        """The LoadCell frame with ``counter`` left (or was seen) for sample ``k``."""
-        self.pending[counter] = Pending(k, sent_s, row)
+        """The LoadCell frame with ``counter`` left (or was seen) at ``sent_s`` for sample ``k``;
+        ``row`` is its sample as it reads if no reply comes."""
+        self.pending[counter] = (k, sent_s, row)
 
-    def reply(self, frame: ValveCmd) -> Pending | None:
-        """Judge one ValveCmd: the frame it answers (no longer pending), or None if it answers
-        nothing (counted as a late reply or a counter mismatch)."""
+    def reply(self, frame: ValveCmd, received_s: float) -> TraceRow | None:
+        """Judge one ValveCmd, received at ``received_s`` (the clock of :meth:`sent`).
+
+        Returns the row of the frame it answers, with the reply's estimate, valves and latency
+        filled in (that frame no longer pending), or None if it answers nothing (counted as a
+        late reply or a counter mismatch)."""
         pending = self.pending.pop(frame.echo_counter, None)
         if pending is None:
             if frame.echo_counter in self._expired:
@@ -118,7 +115,9 @@ class ReplyPairing:
             return None
         self.answered += 1
         self.consecutive_missed = 0
-        return pending
+        _, sent_s, row = pending
+        return row.with_reply(estimate_lbf=frame.estimate_lbf, fill=frame.fill, vent=frame.vent,
+                              latency_s=received_s - sent_s)
 
     def expire(self, before_k: int | None = None) -> None:
         """Frames sent for a sample before ``before_k`` (all of them if None) will not be
@@ -126,16 +125,16 @@ class ReplyPairing:
         is applied."""
         if not self.pending:
             return
-        for counter, pending in list(self.pending.items()):
-            if before_k is None or pending.k < before_k:
+        for counter, (k, _, row) in list(self.pending.items()):
+            if before_k is None or k < before_k:
                 del self.pending[counter]
                 self._expired[counter] = None
                 if len(self._expired) > REMEMBER_EXPIRED:
                     del self._expired[next(iter(self._expired))]
                 self.missed += 1
                 self.consecutive_missed += 1
-                self._on_missed(pending.row)
-                self._check_dead(pending.row.t_s)
+                self._on_missed(row)
+                self._check_dead(row.t_s)
 
     def stop(self) -> bool:
         """The controller counts as stopped from now on, for a reason the caller records (a

@@ -46,15 +46,14 @@ def test_a_reply_answers_its_frame_and_resets_the_misses():
     bench.send(1)  # frame 0 expires unanswered
     assert [r.t_s for r in bench.missed] == [0.0]
     assert bench.pairing.consecutive_missed == 1
-    pending = bench.pairing.reply(_cmd(1))
-    assert pending is not None
-    assert pending.k == 1 and pending.sent_s == 101.0 and pending.row.t_s == pytest.approx(0.1)
+    row = bench.pairing.reply(_cmd(1, fill=True), 101.25)
+    assert row == _row(0.1)._replace(estimate_lbf=29.9, fill=True, latency_s=0.25)
     assert bench.pairing.answered == 1 and bench.pairing.missed == 1
     assert bench.pairing.consecutive_missed == 0
     assert not bench.pairing.pending
     # The same counter again answers nothing: nobody waits for it any more, and it never
     # expired, so it is a counter mismatch.
-    assert bench.pairing.reply(_cmd(1)) is None
+    assert bench.pairing.reply(_cmd(1), 200.0) is None
     assert bench.pairing.counter_mismatches == bench.builder.counter_mismatches == 1
     assert bench.pairing.late_replies == 0
 
@@ -63,7 +62,7 @@ def test_a_reply_after_its_frame_expired_is_late_not_a_mismatch():
     bench = _Bench()
     bench.send(0)
     bench.send(1)
-    assert bench.pairing.reply(_cmd(0)) is None
+    assert bench.pairing.reply(_cmd(0), 200.0) is None
     assert bench.pairing.late_replies == 1
     assert bench.pairing.counter_mismatches == 0
     assert bench.pairing.missed == 1 and bench.pairing.answered == 0
@@ -75,19 +74,19 @@ def test_late_replies_are_recognised_for_the_last_few_expired_counters_only():
     for k in range(REMEMBER_EXPIRED + 2):
         bench.send(k)
     # Counters 0 .. REMEMBER_EXPIRED have expired; only the newest REMEMBER_EXPIRED are kept.
-    assert bench.pairing.reply(_cmd(REMEMBER_EXPIRED)) is None
+    assert bench.pairing.reply(_cmd(REMEMBER_EXPIRED), 200.0) is None
     assert bench.pairing.late_replies == 1
-    assert bench.pairing.reply(_cmd(0)) is None
+    assert bench.pairing.reply(_cmd(0), 200.0) is None
     assert bench.pairing.late_replies == 1 and bench.pairing.counter_mismatches == 1
 
 
 def test_a_counter_nobody_sent_is_a_mismatch_but_a_watchdog_close_is_not():
     bench = _Bench()
     bench.send(0)
-    assert bench.pairing.reply(_cmd(77)) is None
+    assert bench.pairing.reply(_cmd(77), 200.0) is None
     assert bench.pairing.counter_mismatches == 1
     # A watchdog close echoes the last counter it saw, whatever it is: exempt.
-    assert bench.pairing.reply(_cmd(78, ValveMode.WATCHDOG)) is None
+    assert bench.pairing.reply(_cmd(78, ValveMode.WATCHDOG), 200.0) is None
     assert bench.pairing.counter_mismatches == 1 and bench.pairing.late_replies == 0
     assert 0 in bench.pairing.pending  # neither touched the frame that is waiting
 
@@ -95,7 +94,7 @@ def test_a_counter_nobody_sent_is_a_mismatch_but_a_watchdog_close_is_not():
 def test_the_controller_is_stopped_after_the_consecutive_misses_once():
     bench = _Bench()
     bench.send(0)
-    assert bench.pairing.reply(_cmd(0)) is not None  # it answered once: not "never answered"
+    assert bench.pairing.reply(_cmd(0), 200.0) is not None  # answered once: not "never"
     for k in range(1, DEAD_AFTER_MISSED + 1):
         bench.send(k)
     assert bench.pairing.consecutive_missed == DEAD_AFTER_MISSED - 1
@@ -109,7 +108,7 @@ def test_the_controller_is_stopped_after_the_consecutive_misses_once():
     assert len(bench.builder.controller_failures) == 1  # recorded once
     # An answer resets the count, as the bench's own rule does, but a stopped controller
     # stays stopped: the run records when it stopped, not a recovery.
-    assert bench.pairing.reply(_cmd((DEAD_AFTER_MISSED + 29) & 0xFF)) is not None
+    assert bench.pairing.reply(_cmd((DEAD_AFTER_MISSED + 29) & 0xFF), 200.0) is not None
     assert bench.pairing.consecutive_missed == 0 and bench.pairing.dead
 
 

@@ -35,3 +35,10 @@ def test_trace_row_fields_are_the_columns_and_the_csv_header(tmp_path):
     assert rows and all(isinstance(r, TraceRow) for r in rows)
     assert np.array_equal([r.force_true_lbf for r in rows], result.loop.record.force_true_lbf)
     assert [r.fill for r in rows] == result.loop.record.fill.tolist()
+
+
+def test_with_reply_is_replace_of_the_reply_fields():
+    row = TraceRow._make(float(i) for i in range(len(COLUMNS)))
+    answered = row.with_reply(estimate_lbf=-1.5, fill=True, vent=False, latency_s=0.25)
+    assert type(answered) is TraceRow
+    assert answered == row._replace(estimate_lbf=-1.5, fill=True, vent=False, latency_s=0.25)
