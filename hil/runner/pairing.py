@@ -23,7 +23,7 @@ Where the no-false-pass work (issue 13) goes, so that it is written once for bot
   the bench's ID shows as a counter sent twice, or out of sequence, there.
 - *A time-based dead rule.* :meth:`ReplyPairing._check_dead` is the only place the rule lives; it
   is given the sample time of the frame that just expired, so "no answer for X s" is a comparison
-  with the time of the last answer, kept in :meth:`ReplyPairing.reply`.
+  with the sample time of the last answered frame, which :meth:`ReplyPairing.reply` would keep.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from hil.trace import TraceRow
 DEAD_AFTER_MISSED = 10
 #: How many expired counters a late reply is still recognised by (older ones are mismatches).
 REMEMBER_EXPIRED = 16
+
 
 class ReplyPairing:
     """Pairs replies with the frames they answer, counts what answers nothing, and applies the
