@@ -444,12 +444,13 @@ class ClosedLoop:
             run.last_status = frame
             self._log(msg, at)
             return None
-        answered = run.pairing.reply(frame, wall)
         apply_at = run.now + self.options.controller_latency_s if fast else run_t
         self._log(msg, apply_at)
         self._apply(frame.fill, frame.vent, apply_at)
         if not fast:
             run.reaction_s.append(time.perf_counter() - wall)
+        # After the plant has the command: the bookkeeping is not part of the reaction time.
+        answered = run.pairing.reply(frame, wall)
         if answered is None:
             return None
         self._finish(answered)
