@@ -1,7 +1,7 @@
 """A recorded run, judged again from its files alone.
 
-A run folder written by ``hil run`` holds ``trace.csv`` (one row per sample, the columns of
-:data:`hil.checks.builder.COLUMNS`), ``report.json`` (whose ``record`` section carries what the
+A run folder written by ``hil run`` holds ``trace.csv`` (one row per sample, the fields of
+:class:`hil.trace.TraceRow`), ``report.json`` (whose ``record`` section carries what the
 trace does not: clock, sample period, duration, the cylinder's air, the counter mismatches, the
 limits) and the bus log (whose ValveCmd and ControllerStatus frames give the valve events and the
 heartbeats at the times the bench applied them). :func:`load_run` rebuilds the
@@ -27,13 +27,14 @@ from typing import Any
 import numpy as np
 
 from hil.checks import Measurement, Outcome, RunRecord, Verdict, evaluate, verdict
-from hil.checks.builder import BOOL_COLUMNS, COLUMNS, RecordBuilder
+from hil.checks.builder import RecordBuilder
 from hil.errors import ConfigError
 from hil.files import read_text
 from hil.observer import BusObserver, needs_plant
 from hil.protocol import Codec, ControllerStatus, FrameError, ValveCmd, load_codec
 from hil.replay import log_messages
 from hil.runner.recorder import INCOMPLETE, REPORT_NAME, TRACE_NAME, file_digest
+from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
 
 #: Bus log suffixes python-can reads (``can.LogReader``), in the order a folder is searched.
 BUS_LOG_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db", ".csv")
@@ -116,8 +117,8 @@ def not_judged(measurements: list[Measurement]) -> list[Measurement]:
 # -- reading the files ------------------------------------------------------------------------
 
 
-def read_trace(path: str | Path) -> list[tuple]:
-    """The rows of a ``trace.csv``, as tuples in the order of :data:`COLUMNS`.
+def read_trace(path: str | Path) -> list[TraceRow]:
+    """The rows of a ``trace.csv``.
 
     Raises:
         ConfigError: naming the file and line, if the file is missing or no regular file, its
@@ -140,9 +141,9 @@ def read_trace(path: str | Path) -> list[tuple]:
             if len(cells) != len(COLUMNS):
                 raise ConfigError(f"line {line}: {len(cells)} cells, expected {len(COLUMNS)}",
                                   source=source)
-            row = tuple(_cell(c, kind, line, name, source)
-                        for c, kind, name in zip(cells, _KINDS, COLUMNS, strict=True))
-            t = row[0]
+            row = TraceRow._make(_cell(c, kind, line, name, source)
+                                 for c, kind, name in zip(cells, _KINDS, COLUMNS, strict=True))
+            t = row.t_s
             if not t > last_t:
                 raise ConfigError(
                     f"line {line}: t_s = {t!r} does not come after {last_t!r}; expected "
@@ -387,7 +388,7 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         clock = (report or {}).get("clock")
         section = {"clock": clock if clock in ("fast", "realtime") else "realtime",
                    "sample_period_s": period,
-                   "duration_s": rows[-1][0] + period if rows else 0.0,
+                   "duration_s": rows[-1].t_s + period if rows else 0.0,
                    "initial_cylinder_air_kg": math.nan, "final_cylinder_air_kg": math.nan,
                    "initial_buoyancy_lbf": math.nan, "counter_mismatches": 0, "limits": {}}
     try:
@@ -466,17 +467,17 @@ def _nan_if_none(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
-def _period(rows: list[tuple]) -> float:
+def _period(rows: list[TraceRow]) -> float:
     if len(rows) < 2:
         return 0.1
-    t = np.asarray([r[0] for r in rows])
+    t = np.asarray([r.t_s for r in rows])
     return float(np.median(np.diff(t)))
 
 
-def _events_from_trace(rows: list[tuple]) -> list[tuple[float, bool, bool]]:
+def _events_from_trace(rows: list[TraceRow]) -> list[tuple[float, bool, bool]]:
     events: list[tuple[float, bool, bool]] = []
     for row in rows:
-        state = (bool(row[6]), bool(row[7]))
+        state = (bool(row.fill), bool(row.vent))
         if not events or state != events[-1][1:]:
-            events.append((row[0], *state))
+            events.append((row.t_s, *state))
     return events

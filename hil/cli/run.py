@@ -29,7 +29,7 @@ from hil.checks import Outcome
 from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
 from hil.runner.controller import CONTROLLERS
-from hil.runner.loop import ClosedLoop
+from hil.runner.loop import CONTROLLER_LATENCY_S, ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
 from hil.scenarios import known_scenarios
 
@@ -59,9 +59,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="cut the scenario short after S seconds (at most a week)")
     parser.add_argument("--plant", metavar="PROFILE", help="plant profile over the scenario's")
-    parser.add_argument("--latency-ms", type=latency_ms, default=10.0,
+    parser.add_argument("--latency-ms", type=latency_ms, default=CONTROLLER_LATENCY_S * 1000.0,
                         help="fast mode: modelled controller latency, 0 to 1000 ms "
-                        "(default 10 ms)")
+                        f"(default {CONTROLLER_LATENCY_S * 1000.0:g} ms)")
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:

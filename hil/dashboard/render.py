@@ -280,7 +280,7 @@ def trend_lines(
     if data.shape[0] == 0:
         return [Line(" " * label_w + "waiting for the first sample…", style="dim")] + [
             Line("") for _ in range(height + 4)]
-    t = data[:, 0]
+    t = data[:, _I["t_s"]]
     t_end = float(t[-1])
     keep = t > t_end - window_s
     data, t = data[keep], t[keep]
