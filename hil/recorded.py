@@ -191,9 +191,10 @@ def find_bus_log(folder: str | Path) -> Path | None:
 
 
 def bus_events(
-    path: str | Path, codec: Codec | None = None
+    path: str | Path, codec: Codec | None = None, *, unclosed_ok: bool = False
 ) -> tuple[list[tuple[float, bool, bool]], list[float]]:
-    """The valve events and heartbeats of a bench's bus log, as the closed loop recorded them.
+    """The valve events and heartbeats of a bench's bus log, as the closed loop recorded them
+    (``unclosed_ok``: as :func:`hil.replay.log_messages`, for a run known to be incomplete).
 
     Every decodable ValveCmd is a command applied at its logged time (an event when it changed
     the valves, and the first one); every decodable ControllerStatus is a heartbeat.
@@ -204,7 +205,7 @@ def bus_events(
     events: list[tuple[float, bool, bool]] = []
     beats: list[float] = []
     valves = (False, False)
-    for msg in log_messages(path):
+    for msg in log_messages(path, unclosed_ok=unclosed_ok):
         if msg.arbitration_id not in (valve_id, status_id) or msg.is_extended_id \
                 or msg.is_error_frame or msg.is_remote_frame:
             continue
@@ -376,7 +377,7 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         log = folder / named  # the report says which log is the run's
     section = (report or {}).get("record")
     rows = read_trace(trace)
-    if not rows:
+    if not rows and not incomplete:  # a run killed before its first sample is incomplete
         raise ConfigError("holds no sample (only its header); expected at least one row",
                           source=str(trace))
     period = _period(rows)
@@ -407,7 +408,8 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
             f"{error}); expected the keys of docs/report.md", source=str(report_path)) from None
     builder.rows = rows
     if log is not None:
-        builder.valve_events, builder.heartbeats = bus_events(log, codec)
+        # A killed run's BLF was never closed: read what it flushed, the verdict is incomplete.
+        builder.valve_events, builder.heartbeats = bus_events(log, codec, unclosed_ok=incomplete)
     else:
         notes.append("no bus log: valve events are taken from the trace's samples and there "
                      "are no heartbeats (timing.heartbeat_period_max_s fails)")

@@ -91,8 +91,11 @@ def read_log(path: str | Path) -> can.io.generic.MessageReader:
 MAX_BACKWARD_S = 1.0
 
 
-def log_messages(path: str | Path) -> Iterator[can.Message]:
+def log_messages(path: str | Path, *, unclosed_ok: bool = False) -> Iterator[can.Message]:
     """Every frame of a bus log, checked as it is read.
+
+    ``unclosed_ok``: a BLF whose writer never closed it (the recording process was killed) is
+    read as far as it goes, for a run already known to be incomplete; otherwise it is refused.
 
     Raises:
         ConfigError: naming the file and the frame, for a file python-can cannot read (corrupt,
@@ -108,7 +111,7 @@ def log_messages(path: str | Path) -> Iterator[can.Message]:
             try:
                 msg = next(frames)
             except StopIteration:
-                _check_complete(reader, index, source)
+                _check_complete(reader, index, source, unclosed_ok=unclosed_ok)
                 return
             except LOG_READ_ERRORS as error:
                 raise ConfigError(f"python-can cannot read this log after frame {index}: "
@@ -127,13 +130,17 @@ def log_messages(path: str | Path) -> Iterator[can.Message]:
             yield msg
 
 
-def _check_complete(reader: can.io.generic.MessageReader, frames: int, source: str) -> None:
+def _check_complete(
+    reader: can.io.generic.MessageReader, frames: int, source: str, *, unclosed_ok: bool = False
+) -> None:
     """A BLF states its size and frame count in its header when its writer closes it; python-can
     stops quietly at a truncated container, so compare."""
     if not isinstance(reader, can.BLFReader):
         return
     size = os.stat(source).st_size  # the reader has closed its file at the end
     if reader.file_size <= _BLF_HEADER_SIZE and not reader.object_count and size > reader.file_size:
+        if unclosed_ok:
+            return
         raise ConfigError("was never closed by its writer (the recording process died?): its "
                           "header does not say how long it is; expected a complete BLF",
                           source=source)

@@ -96,11 +96,13 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
     )
 
 
-def _default_out(args: argparse.Namespace) -> Path:
+def _default_out(args: argparse.Namespace) -> tuple[Path, list[Path]]:
     """A new folder under ``runs/``, made here so that no other run can take it: two runs
-    started in the same second get ``...-HHMMSS`` and ``...-HHMMSS-2``."""
+    started in the same second get ``...-HHMMSS`` and ``...-HHMMSS-2``. Returns it and the
+    folders this call created, deepest first (a setup error removes them again)."""
     stem = Path(args.scenario).stem
     base = Path("runs") / f"{stem}-{args.controller}-{time.strftime('%Y%m%d-%H%M%S')}"
+    created = [] if base.parent.exists() else [base.parent]
     base.parent.mkdir(parents=True, exist_ok=True)
     for n in range(1, 1000):
         candidate = base if n == 1 else base.with_name(f"{base.name}-{n}")
@@ -108,7 +110,7 @@ def _default_out(args: argparse.Namespace) -> Path:
             candidate.mkdir()  # atomic: exactly one process creates a given folder
         except FileExistsError:
             continue
-        return candidate
+        return candidate, [candidate, *created]
     raise FileExistsError(f"{base}: 999 folders of that name already")
 
 
@@ -194,8 +196,7 @@ class ProgressLines:
 
 def _run(args: argparse.Namespace) -> int:
     console = Console(stderr=False)
-    made = args.out is None
-    out_dir = args.out or _default_out(args)
+    out_dir, made = (args.out, []) if args.out is not None else _default_out(args)
     options = options_from_args(args, out_dir)
     stop = threading.Event()
     view = None
@@ -216,9 +217,9 @@ def _run(args: argparse.Namespace) -> int:
         try:
             result = run_bench(options, stop=stop, on_loop=view.attach)
         except BaseException:
-            if made:  # a setup error leaves no empty folder of ours behind
+            for folder in made:  # a setup error leaves no empty folder of ours behind
                 with contextlib.suppress(OSError):
-                    out_dir.rmdir()
+                    folder.rmdir()
             raise
         finally:
             view.close()

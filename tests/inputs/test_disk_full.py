@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 
 import pytest
@@ -35,4 +36,5 @@ def test_disk_full_mid_run_is_said_and_is_no_pass(small_tmpfs, capsys, monkeypat
     line = next(line for line in err.splitlines() if "error" in line)
     assert "No space left on device" in line and "incomplete" in line and str(out) in line
     assert not list(out.glob("*.tmp"))
-    assert not (out / "report.json").exists()  # never half a report
+    # never half a report: the start-of-run report stays, saying the run never finished
+    assert json.loads((out / "report.json").read_text())["verdict"] == "incomplete"

@@ -61,19 +61,39 @@ BREAK = {
 }
 
 
+_FILES = ("trace.csv", "bus.blf")
+
+
+def _break(folder: Path, how: str) -> tuple[str, str]:
+    """Break ``folder`` as ``how`` says. A broken trace or bus log is caught first by the
+    digests report.json keeps (tested below); drop them, as a folder from before digests has
+    none, so that the readers' own checks are what is tested here."""
+    culprit, message, edit = BREAK[how]
+    edit(folder)
+    if culprit in _FILES:
+        _report(folder, lambda r: r.pop("files", None))
+    return culprit, message
+
+
 @pytest.mark.parametrize("how", list(BREAK))
 def test_hil_check_refuses_a_broken_run_folder(capsys, run_copy, how):
-    culprit, message, edit = BREAK[how]
-    edit(run_copy)
+    culprit, message = _break(run_copy, how)
     code, err = hil(capsys, "check", run_copy)
     assert_refused(code, err, culprit, message)
+
+
+@pytest.mark.parametrize("how", [h for h, (culprit, _, _) in BREAK.items() if culprit in _FILES])
+def test_a_broken_file_does_not_match_its_digest(capsys, run_copy, how):
+    culprit, _, edit = BREAK[how]
+    edit(run_copy)
+    code, err = hil(capsys, "check", run_copy)
+    assert_refused(code, err, culprit, "not the file this run wrote")
 
 
 @pytest.mark.parametrize("how", ["trace NaN time", "aborted as a string", "blf truncated"])
 def test_hil_report_refuses_a_broken_run_folder(capsys, run_copy, how):
     pytest.importorskip("matplotlib")
-    culprit, message, edit = BREAK[how]
-    edit(run_copy)
+    culprit, message = _break(run_copy, how)
     code, err = hil(capsys, "report", run_copy)
     assert_refused(code, err, culprit, message)
     assert not (run_copy / "report.html").exists()

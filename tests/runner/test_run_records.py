@@ -176,7 +176,7 @@ def test_default_folders_are_unique_within_one_second(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(run_cli.time, "strftime", lambda _fmt: "20261214-120000")
     args = argparse.Namespace(scenario="paper-step", controller="kf")
-    folders = {run_cli._default_out(args) for _ in range(3)}
+    folders = {run_cli._default_out(args)[0] for _ in range(3)}
     assert len(folders) == 3 and all(f.is_dir() for f in folders)
 
 
