@@ -173,11 +173,15 @@ def test_two_bench_and_stub_pairs_on_two_groups_at_once_do_not_cross_talk(netns,
     reports = {}
     for group, (out, process) in runs.items():
         stdout, stderr = process.communicate(timeout=120)
-        assert process.returncode == 0, stdout + stderr
+        # 2, inconclusive: two real-time benches and two stubs on two shared cores may make a
+        # bench late, which the bench says of itself; cross-talk would fail the controller.
+        assert process.returncode in (0, 2), stdout + stderr
         reports[group] = json.loads((out / "report.json").read_text())
     for group, report in reports.items():
         bus = report["bus"]
-        assert report["verdict"] == "pass", group
+        failed = {c["name"] for c in report["checks"] if c["outcome"] == "fail"}
+        assert failed <= {"timing.bench_schedule_error_p99_us"}, (group, failed)
+        assert report["verdict"] in ("pass", "inconclusive"), group
         assert bus["spec"] == f"udp_multicast:{group}"
         assert report["record"]["counter_mismatches"] == 0, group
         assert bus["rejected"] == {}, group
