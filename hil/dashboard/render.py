@@ -221,7 +221,7 @@ def checks_box(checks: Sequence[Measurement], width: int, *, has_true_force: boo
             if m is not None:
                 name = m.name if len(m.name) <= name_w else m.name[: name_w - 1] + "…"
                 cell.append(f"{name:<{name_w}} ")
-                if math.isnan(m.value) and m.outcome is Outcome.INFO and m.detail:
+                if _not_judged(m):
                     cell.append(f"{'not judged':>{value_w + 1 + limit_w}}", style="dim")
                 else:
                     cell.append(f"{compact(m.value, m.unit, value_w):>{value_w}} ")
@@ -234,13 +234,26 @@ def checks_box(checks: Sequence[Measurement], width: int, *, has_true_force: boo
             line.append_text(cell)
         lines.append(line)
     failed = sum(m.outcome is Outcome.FAIL for m in checks)
+    passed = sum(m.outcome is Outcome.PASS for m in checks)
+    unjudged = sum(_not_judged(m) for m in checks)
+    # "all passing" only when every check was judged: a box of unjudged checks is no pass.
     if failed:
-        title = f"checks, live on the record so far: {failed} failing"
+        title, style = f"checks, live on the record so far: {failed} failing", "red"
+    elif passed and not unjudged:
+        title, style = "checks, live on the record so far: all passing", "green"
+    elif passed:
+        title, style = (f"checks, live on the record so far: {passed} passing, "
+                        f"{unjudged} not judged"), "yellow"
     elif checks:
-        title = "checks, live on the record so far: all passing"
+        title, style = "checks: none judged yet", "yellow"
     else:
-        title = "checks: waiting for samples"
-    return box(title, lines or [Line("")], width, "red" if failed else "green")
+        title, style = "checks: waiting for samples", "green"
+    return box(title, lines or [Line("")], width, style)
+
+
+def _not_judged(m: Measurement) -> bool:
+    """A check the view shows as "not judged": no value, no limit, a reason."""
+    return math.isnan(m.value) and m.outcome is Outcome.INFO and bool(m.detail)
 
 
 def _limits(overrides: Mapping[str, float]) -> dict[str, Limit]:

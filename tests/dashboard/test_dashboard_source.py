@@ -95,3 +95,15 @@ def test_a_limit_that_is_no_check_is_shown_not_drawn_over():
     assert "/min (≤ 4)" in frame
     assert re.search(r"dashboard +not judged", frame)
     assert "no check named 'valves.no_such_check'" in view._checks[0].detail
+
+
+def test_a_box_of_unjudged_checks_never_reads_all_passing():
+    # The checks box of a view whose live checks could not be judged must not say "all passing"
+    # (a false pass on the screen); it says how many were not judged.
+    observer = observe_log(LOG)
+    observer.limits = {"valves.no_such_check": 1}
+    view = _view()
+    view._source = observer
+    frame = view.render().plain
+    assert "all passing" not in frame
+    assert "none judged yet" in frame
