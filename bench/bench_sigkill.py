@@ -80,7 +80,7 @@ def one(out: Path, bus: str | None, rng: random.Random) -> dict:
         if _alive(pid):
             subprocess.run(["kill", "-9", str(pid)])
     at_kill = killed_unix - started_unix
-    rows = list(csv.reader((out / "trace.csv").open()))[1:]
+    rows = list(csv.DictReader((out / "trace.csv").open()))
     try:
         loadcells = [m.timestamp for m in can.LogReader(str(out / "bus.blf"))
                      if m.arbitration_id == 0x100]
@@ -88,7 +88,7 @@ def one(out: Path, bus: str | None, rng: random.Random) -> dict:
         loadcells = []
     final = json.loads((out / "report.json").read_text())
     return {"at_kill_s": at_kill,
-            "trace_lost_s": at_kill - (float(rows[-1][0]) if rows else 0.0),
+            "trace_lost_s": at_kill - (float(rows[-1]["t_s"]) if rows else 0.0),
             "bus_log_lost_s": at_kill - (loadcells[-1] if loadcells else 0.0),
             "verdict": final["verdict"], "old_html": (out / "report.html").exists(),
             "stub_gone_s": stub_gone_s}

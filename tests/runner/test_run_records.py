@@ -113,8 +113,8 @@ def test_a_killed_run_leaves_no_earlier_verdict_and_loses_under_a_second(tmp_pat
     assert not (out / "report.html").exists()
     # Run time 0 comes after the report was started, so this over-states what was lost.
     run_time_at_kill = kill_unix - report["started_unix_s"]
-    rows = list(csv.reader((out / "trace.csv").open()))[1:]
-    assert run_time_at_kill - float(rows[-1][0]) < 1.0
+    rows = list(csv.DictReader((out / "trace.csv").open()))
+    assert run_time_at_kill - float(rows[-1]["t_s"]) < 1.0
     frames = list(can.LogReader(str(out / "bus.blf")))
     loadcells = [m for m in frames if m.arbitration_id == LOADCELL_ID]
     assert run_time_at_kill - loadcells[-1].timestamp < 1.0
