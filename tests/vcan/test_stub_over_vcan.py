@@ -91,7 +91,9 @@ def stub(vcan_channel, tmp_path) -> Iterator[Stub]:
     child = Stub(
         [
             "--bus", f"socketcan:{vcan_channel}",
-            "--controller", "kf",
+            # The moving average acts on its first sample; the Kalman filter waits ~4 s to
+            # converge (firmware_stub/controllers.py), and this test answers from frame 0.
+            "--controller", "ma",
             "--setpoint", "0",
             "--deadband", "1",
             "--watchdog", str(WATCHDOG_S),
