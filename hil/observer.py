@@ -28,6 +28,7 @@ from hil.checks.record import RunRecord
 from hil.checks.specs import SPECS
 from hil.errors import ConfigError
 from hil.protocol import (
+    WATCHDOG_S,
     Codec,
     ControllerStatus,
     FrameError,
@@ -47,6 +48,11 @@ NEEDS_PLANT: dict[str, str] = {
     name: f"needs {spec.needs_plant}, {_ONLY_THE_BENCH}"
     for name, spec in SPECS.items() if spec.needs_plant
 }
+
+#: Out-of-sequence LoadCells that follow each other this many times in a row, with none of the
+#: sequence judged so far between them, become the sequence judged (the old sender stopped).
+RESYNC_AFTER = 3
+
 
 def needs_plant(name: str) -> str | None:
     """Why check ``name`` cannot be judged from the bus alone, or None if it can."""
@@ -106,6 +112,7 @@ class BusObserver(can.Listener):
         self._last_row: TraceRow | None = None
         self._last_status: ControllerStatus | None = None
         self._last_loadcell: tuple[int, float] | None = None  # (counter, t)
+        self._candidate: tuple[int, int] | None = None  # out of sequence: (counter, run length)
 
     # -- feeding -------------------------------------------------------------------------------
 
@@ -186,7 +193,36 @@ class BusObserver(can.Listener):
         steps = (counter - last[0]) & 0xFF or 256
         return abs(t_s - last[1] - steps * self.period_s)
 
+    def _out_of_sequence(self, counter: int, t_s: float) -> bool:
+        """A LoadCell that does not continue the sequence judged so far: a second sender on the
+        ID (or a frame sent twice). One sender's counters go up by one (by a few, on time, where
+        frames were lost); a new run may start again from any counter, but only after a pause
+        longer than the controller's watchdog, or when its frames keep coming and the old
+        sequence's do not (:data:`RESYNC_AFTER` in a row)."""
+        last = self._last_loadcell
+        if last is None:
+            return False
+        steps = (counter - last[0]) & 0xFF
+        if steps == 1 or t_s - last[1] > WATCHDOG_S:
+            self._candidate = None
+            return False
+        if 1 < steps <= 8 and abs(t_s - last[1] - steps * self.period_s) < self.period_s / 2:
+            self._candidate = None
+            return False  # frames lost on the way, the same sender
+        run = self._candidate
+        length = run[1] + 1 if run is not None and counter == (run[0] + 1) & 0xFF else 1
+        self._candidate = (counter, length)
+        if length >= RESYNC_AFTER:
+            self._candidate = None
+            return False  # the old sequence stopped: this is the sender now
+        return True
+
     def _on_loadcell(self, frame: LoadCell, t_s: float) -> None:
+        if self._out_of_sequence(frame.counter, t_s):
+            # Not the bench's sequence: counted, and kept out of the pairing and the schedule,
+            # so the sender the loop is judged by stays the one it was.
+            self.pairing.foreign("LoadCell")
+            return
         self.pairing.expire()  # the frame before this one had its chance
         sched = self._schedule_error(frame.counter, t_s)
         if self._setpoint is None:
@@ -212,7 +248,10 @@ class BusObserver(can.Listener):
                 self._vent_opens += 1
             self._valves = (fill, vent)
             self.builder.valve_events.append((t_s, fill, vent))
-        answered = self.pairing.reply(frame, t_s)
+            event = len(self.builder.valve_events) - 1
+        else:
+            event = None
+        answered = self.pairing.reply(frame, t_s, event=event)
         if answered is not None:
             self._finish(answered)
 

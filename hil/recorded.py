@@ -308,6 +308,17 @@ def _check_record_section(section: Any, source: str) -> None:
             _expect(section[key], number, "a number or null", f"record.{key}", source)
     _expect(section.get("counter_mismatches", 0), int, "a whole number",
             "record.counter_mismatches", source)
+    for key in ("foreign_frames", "unsolicited_commands"):
+        if section.get(key) is not None:
+            _expect(section[key], dict, "a JSON object of kind: count", f"record.{key}", source)
+            for kind, count in section[key].items():
+                _expect(count, int, "a whole number", f"record.{key}.{kind}", source)
+    if section.get("unsolicited_valve_events") is not None:
+        _expect(section["unsolicited_valve_events"], list, "a list of valve event indices",
+                "record.unsolicited_valve_events", source)
+        for i, index in enumerate(section["unsolicited_valve_events"]):
+            _expect(index, int, "a whole number", f"record.unsolicited_valve_events[{i}]",
+                    source)
     limits = section.get("limits") or {}
     _expect(limits, dict, "a JSON object of check: bound", "record.limits", source)
     for name, bound in limits.items():
@@ -398,6 +409,11 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                                 _nan_if_none(section["initial_buoyancy_lbf"]))
         builder.final_cylinder_air_kg = _nan_if_none(section["final_cylinder_air_kg"])
         builder.counter_mismatches = int(section["counter_mismatches"])
+        # Absent from a report written before they were counted: unknown, not 0.
+        builder.foreign_frames = _counts_or_none(section.get("foreign_frames"))
+        builder.unsolicited_commands = _counts_or_none(section.get("unsolicited_commands"))
+        builder.unsolicited_events = [int(i) for i in
+                                      section.get("unsolicited_valve_events") or []]
         builder.controller_failures = [
             (float(f["t_s"]), str(f["how"]))
             for f in (report or {}).get("controller_failures", [])]
@@ -407,6 +423,13 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
             f"the 'record' section is not one hil run writes ({type(error).__name__}: "
             f"{error}); expected the keys of docs/report.md", source=str(report_path)) from None
     builder.rows = rows
+    unknown = [name for name, counts in (("bus.foreign_frames", builder.foreign_frames),
+                                         ("bus.unsolicited_commands",
+                                          builder.unsolicited_commands)) if counts is None]
+    if unknown:
+        notes.append(f"{' and '.join(unknown)} not judged: {REPORT_NAME} was written before "
+                     "the bench counted foreign frames and unsolicited commands, so they are "
+                     "unknown (not 0)")
     if log is not None:
         # A killed run's BLF was never closed: read what it flushed, the verdict is incomplete.
         builder.valve_events, builder.heartbeats = bus_events(log, codec, unclosed_ok=incomplete)
@@ -463,6 +486,10 @@ def load(path: str | Path, codec: Codec | None = None) -> RecordedRun:
     """A run folder (:func:`load_run`) or a bus log (:func:`load_bus_log`)."""
     path = Path(path)
     return load_run(path, codec) if path.is_dir() else load_bus_log(path, codec)
+
+
+def _counts_or_none(value: Any) -> dict[str, int] | None:
+    return None if value is None else {str(k): int(v) for k, v in value.items()}
 
 
 def _nan_if_none(value: float | None) -> float:

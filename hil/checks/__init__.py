@@ -117,6 +117,7 @@ def evaluate(
     out += valves.measure(record, lim)
     out += gas.measure(record, lim)
     out += plant.measure(record, lim)
+    out += bus.measure_provenance(record, lim)
     if rejected is not None:
         out += bus.measure(rejected)
     return out

@@ -35,6 +35,13 @@ class RecordBuilder:
         self.valve_events: list[tuple[float, bool, bool]] = []
         self.heartbeats: list[float] = []
         self.counter_mismatches = 0
+        #: Frames on the bench's own IDs it did not send, by frame name; None: not known (a
+        #: record written before they were counted).
+        self.foreign_frames: dict[str, int] | None = {}
+        #: ValveCmds that answered no LoadCell, by kind (hil.runner.pairing); None: not known.
+        self.unsolicited_commands: dict[str, int] | None = {}
+        #: Indices into ``valve_events`` of the events unsolicited commands made.
+        self.unsolicited_events: list[int] = []
         self.controller_failures: list[tuple[float, str]] = []
         self.final_cylinder_air_kg = initial_cylinder_air_kg
 
@@ -74,6 +81,9 @@ class RecordBuilder:
     ) -> RunRecord:
         # The events copied once: a running loop may append to them meanwhile.
         events = list(self.valve_events)
+        unsolicited = np.zeros(len(events), dtype=bool)
+        marked = [i for i in list(self.unsolicited_events) if 0 <= i < len(events)]
+        unsolicited[marked] = True
         return RunRecord(
             clock=self.clock,
             sample_period_s=self.sample_period_s,
@@ -82,10 +92,14 @@ class RecordBuilder:
             valve_t_s=np.asarray([e[0] for e in events], dtype=float),
             valve_fill=np.asarray([e[1] for e in events], dtype=bool),
             valve_vent=np.asarray([e[2] for e in events], dtype=bool),
+            valve_unsolicited=unsolicited,
             heartbeat_t_s=np.asarray(list(self.heartbeats), dtype=float),
             initial_cylinder_air_kg=self.initial_cylinder_air_kg,
             final_cylinder_air_kg=final_air_kg,
             initial_buoyancy_lbf=self.initial_buoyancy_lbf,
             counter_mismatches=self.counter_mismatches,
+            foreign_frames=None if self.foreign_frames is None else dict(self.foreign_frames),
+            unsolicited_commands=None if self.unsolicited_commands is None
+            else dict(self.unsolicited_commands),
             controller_failures=list(self.controller_failures),
         )

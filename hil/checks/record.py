@@ -24,8 +24,12 @@ class RunRecord:
     ``schedule_error_s`` (how late the bench sent the frame; 0 on a simulated clock).
 
     Events: ``valve_t_s``/``valve_fill``/``valve_vent`` (every command applied, at the time it
-    took effect), ``heartbeat_t_s`` (ControllerStatus arrivals), ``counter_mismatches``,
-    ``controller_failures`` (``(t_s, how)`` for a controller that died, hung or was cut off).
+    took effect), ``valve_unsolicited`` (beside them: the event was made by a ValveCmd that
+    answered no LoadCell), ``heartbeat_t_s`` (ControllerStatus arrivals), ``counter_mismatches``,
+    ``foreign_frames`` (frames on the bench's own IDs it did not send, by frame name),
+    ``unsolicited_commands`` (ValveCmds that answered no LoadCell, by kind; both None where not
+    known: a record written before they were counted), ``controller_failures`` (``(t_s, how)``
+    for a controller that died, hung or was cut off).
     """
 
     clock: str
@@ -53,7 +57,14 @@ class RunRecord:
     final_cylinder_air_kg: float
     initial_buoyancy_lbf: float
     counter_mismatches: int = 0
+    foreign_frames: dict[str, int] | None = field(default_factory=dict)
+    unsolicited_commands: dict[str, int] | None = field(default_factory=dict)
+    valve_unsolicited: np.ndarray | None = None
     controller_failures: list[tuple[float, str]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.valve_unsolicited is None:
+            self.valve_unsolicited = np.zeros(self.valve_t_s.size, dtype=bool)
 
     @property
     def samples(self) -> int:

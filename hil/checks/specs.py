@@ -159,6 +159,12 @@ _SPECS: tuple[CheckSpec, ...] = (
               "air left in the supply", needs_plant=_CYLINDER_AIR),
     CheckSpec("plant.off_bottom_s", "s", at_most(0.0),
               "time the vehicle spent lifted off the seabed", needs_plant="the plant state"),
+    CheckSpec("bus.foreign_frames", "count", at_most(0),
+              "frames on the bench's own IDs (LoadCell, Setpoint) that the bench did not send: "
+              "another sender on the bus"),
+    CheckSpec("bus.unsolicited_commands", "count", at_most(0),
+              "ValveCmd frames that answered no LoadCell (a counter already answered or not "
+              "awaited, Mode WATCHDOG with a valve open), applied to the plant all the same"),
     CheckSpec("bus.rejected_frames", "count", None,
               "frames the bench rejected, by kind (crc, length, unknown_id, error_frame, ...)"),
 )

@@ -24,6 +24,15 @@ def first_time(record: RunRecord, mask: np.ndarray) -> float | None:
     return float(record.t_s[int(np.argmax(mask))]) if mask.any() else None
 
 
+def _foreign_note(record: RunRecord) -> str:
+    """Missed replies among another sender's LoadCell frames are not the controller's alone."""
+    foreign = (record.foreign_frames or {}).get("LoadCell", 0)
+    if not foreign:
+        return ""
+    return (f", among {foreign} LoadCell frames from another sender on the bench's ID (see "
+            "bus.foreign_frames): a controller rejects counters out of sequence")
+
+
 def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
     """The ``timing.*`` checks of ``record`` judged by the resolved limits ``lim``."""
     latency = record.latency_s[~np.isnan(record.latency_s)]
@@ -34,7 +43,8 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
         _LATENCY.judge(p99, lim, at_s=None if worst is None else float(record.t_s[worst]),
                        detail="LoadCell sent → its ValveCmd received"),
         _MISSED.judge(int(missed.sum()), lim, at_s=first_time(record, missed),
-                      detail="LoadCell frames that got no ValveCmd echoing their counter"),
+                      detail="LoadCell frames that got no ValveCmd echoing their counter"
+                      + _foreign_note(record)),
         _MISMATCHES.judge(record.counter_mismatches, lim,
                           detail="ValveCmd frames echoing a counter the bench was not waiting "
                           "for"),

@@ -53,9 +53,15 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
             j = int(np.argmin(durations))
             if durations[j] < shortest:
                 shortest, short_at, short_valve = float(durations[j]), float(starts[j]), name
+    opens_detail = f"{rate_valve} valve openings in the busiest 60 s window" if rate_valve else ""
+    unsolicited = int(record.valve_unsolicited.sum())
+    if unsolicited:
+        # The plant obeyed commands that answered no LoadCell: say so where the wear shows.
+        opens_detail += (f" ({unsolicited} of the run's valve changes were made by ValveCmd "
+                         "frames that answered no LoadCell: see bus.unsolicited_commands)")
     out.append(_OPENS.judge(
         worst_rate, lim, at_s=rate_at,
-        detail=f"{rate_valve} valve openings in the busiest 60 s window" if rate_valve else "",
+        detail=opens_detail,
         fill_opens=int(_valve_intervals(record, record.valve_fill)[0].size),
         vent_opens=int(_valve_intervals(record, record.valve_vent)[0].size)))
     out.append(_ON_TIME.judge(

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -31,6 +31,7 @@ from hil.errors import ControllerError
 from hil.plant import gas
 from hil.plant.model import PlantModel, PlantState
 from hil.protocol import (
+    WATCHDOG_S,
     Codec,
     ControllerStatus,
     FrameError,
@@ -49,8 +50,13 @@ from hil.units import n_to_lbf
 #: Fast mode: when after its sample a reply takes effect (the modelled controller latency); the
 #: one default of ``hil run --latency-ms``, :class:`hil.runner.run.RunOptions` and the plugin.
 CONTROLLER_LATENCY_S = 0.01
-#: Fast mode: the wall-clock wait for each reply.
-REPLY_TIMEOUT_S = 0.5
+#: Fast mode: the wall-clock wait for each reply. Below the controller's watchdog
+#: (docs/protocol.md), so a controller that got its LoadCell never trips it while the bench
+#: waits: a watchdog close coming inside the wait would be the controller's, not its reply.
+REPLY_TIMEOUT_S = WATCHDOG_S / 2
+#: How many of its own recent frames the bench recognises when the bus loops them back
+#: (udp_multicast does): at 1 kHz, about half a second of frames.
+REMEMBER_SENT = 1024
 
 
 @dataclass(frozen=True)
@@ -115,6 +121,7 @@ class LoopResult:
     reaction_s: list[float]
     late_replies: int = 0  # ValveCmds that came after the next LoadCell left (counted missed)
     own_frames_seen: int = 0  # the bench's own frames looped back (udp_multicast does)
+    watchdog_closes: int = 0  # Mode WATCHDOG ValveCmds closing both valves (never a reply)
 
 
 @dataclass(slots=True, eq=False)
@@ -133,7 +140,12 @@ class _Run:
     sent: int = 0
     received: int = 0
     own_frames_seen: int = 0
+    # The bench's recent frames by (ID, data), with how many copies may still come back, so
+    # that a looped-back echo is told from another sender's frame on the same ID by content.
+    sent_frames: dict[tuple[int, bytes], int] = field(default_factory=dict)
+    sent_order: deque = field(default_factory=deque)
     rejected: Counter = field(default_factory=Counter)
+    last_rejection: str = ""  # why the last frame was rejected, for an error that needs it
     reaction_s: list[float] = field(default_factory=list)
     last_row: TraceRow | None = None
     last_status: ControllerStatus | None = None
@@ -203,7 +215,8 @@ class ClosedLoop:
             codec.frame_id(ValveCmd): ValveCmd,
             codec.frame_id(ControllerStatus): ControllerStatus,
         }
-        self._own_ids = {codec.frame_id(LoadCell), codec.frame_id(Setpoint)}
+        self._own_ids = {codec.frame_id(LoadCell): "LoadCell",
+                         codec.frame_id(Setpoint): "Setpoint"}
 
     @property
     def builder(self) -> RecordBuilder | None:
@@ -284,6 +297,7 @@ class ClosedLoop:
                 if not opts.fast:
                     sleep_until(deadline, spin_s=self._spin_s)
                 sent_wall = self._send_message(frame, t)
+                self._remember(frame)
                 fill, vent = run.valves
                 # The row as it reads if no reply comes; the reply fills in its own fields.
                 row = TraceRow(
@@ -328,6 +342,7 @@ class ClosedLoop:
             reaction_s=run.reaction_s,
             late_replies=pairing.late_replies,
             own_frames_seen=run.own_frames_seen,
+            watchdog_closes=pairing.watchdog_closes,
         )
 
     # -- plant ---------------------------------------------------------------------------------
@@ -350,8 +365,9 @@ class ClosedLoop:
             fill, vent = run.valves
             run.state = self.model.step(state, fill, vent, t_s - state.t_s)
 
-    def _apply(self, fill: bool, vent: bool, t_s: float) -> None:
-        """The valves change at ``t_s``: run the plant up to then on the old command."""
+    def _apply(self, fill: bool, vent: bool, t_s: float) -> int | None:
+        """The valves change at ``t_s``: run the plant up to then on the old command. Returns
+        the index of the valve event this made, None if the valves stayed as they were."""
         self._advance_to(t_s)
         run = self._run
         valve_events = run.builder.valve_events
@@ -363,11 +379,42 @@ class ClosedLoop:
                 run.vent_opens += 1
             run.valves = (fill, vent)
             valve_events.append((max(t_s, run.state.t_s), fill, vent))
+            return len(valve_events) - 1
+        return None
 
     # -- bus -----------------------------------------------------------------------------------
 
     def _send(self, frame, t_s: float) -> float:
-        return self._send_message(self.codec.encode(frame), t_s)
+        msg = self.codec.encode(frame)
+        wall = self._send_message(msg, t_s)
+        self._remember(msg)
+        return wall
+
+    def _remember(self, msg: can.Message) -> None:
+        """``msg`` was sent: its echo, if the bus loops it back, is the bench's own frame."""
+        run = self._run
+        key = (msg.arbitration_id, bytes(msg.data))
+        sent = run.sent_frames
+        sent[key] = sent.get(key, 0) + 1
+        order = run.sent_order
+        order.append(key)
+        if len(order) > REMEMBER_SENT:
+            old = order.popleft()
+            left = sent[old] - 1
+            if left:
+                sent[old] = left
+            else:
+                del sent[old]
+
+    def _own_echo(self, msg: can.Message) -> bool:
+        """``msg``, on one of the bench's IDs, is a copy of a frame it sent (each copy once)."""
+        sent = self._run.sent_frames
+        key = (msg.arbitration_id, bytes(msg.data))
+        left = sent.get(key, 0)
+        if not left:
+            return False
+        sent[key] = left - 1  # the entry itself goes when the frame leaves the memory
+        return True
 
     def _send_message(self, msg: can.Message, t_s: float) -> float:
         """Send ``msg``; return the wall time just before it went to the bus."""
@@ -433,17 +480,26 @@ class ClosedLoop:
         if frame_type is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
             if msg.is_error_frame:
                 run.rejected["error_frame"] += 1
+                run.last_rejection = "an error frame"
             elif msg.arbitration_id in self._own_ids and not msg.is_extended_id:
-                # udp_multicast loops a node's own frames back to it: not a bad frame.
-                run.own_frames_seen += 1
+                if self._own_echo(msg):
+                    # udp_multicast loops a node's own frames back to it: not a bad frame.
+                    run.own_frames_seen += 1
+                else:
+                    # Another sender on the bench's ID: its frame reaches the controller too.
+                    run.pairing.foreign(self._own_ids[msg.arbitration_id])
             else:
                 run.rejected["unknown_id"] += 1
+                run.last_rejection = (
+                    f"ID {msg.arbitration_id:#x} is "
+                    + ("an extended (29-bit) ID" if msg.is_extended_id else "not in the DBC"))
             self._log(msg, run_t)
             return None
         try:
             frame = self.codec.decode(msg)
         except FrameError as error:
             run.rejected[error.kind] += 1
+            run.last_rejection = str(error)
             self._log(msg, run_t)
             return None
         if isinstance(frame, ControllerStatus):
@@ -454,11 +510,13 @@ class ClosedLoop:
             return None
         apply_at = run.now + self.options.controller_latency_s if fast else run_t
         self._log(msg, apply_at)
-        self._apply(frame.fill, frame.vent, apply_at)
+        # Whoever sent it, the plant obeys it, as a valve driver obeys the bus; the pairing
+        # says whether it answered anything, and marks the event it made if not.
+        event = self._apply(frame.fill, frame.vent, apply_at)
         if not fast:
             run.reaction_s.append(time.perf_counter() - wall)
         # After the plant has the command: the bookkeeping is not part of the reaction time.
-        answered = run.pairing.reply(frame, wall)
+        answered = run.pairing.reply(frame, wall, event=event)
         if answered is None:
             return None
         self._finish(answered)
@@ -497,14 +555,28 @@ class ClosedLoop:
 
     def _never_answered(self, gone: str | None) -> None:
         """Fast mode: the dead rule fired before any LoadCell frame was answered."""
-        pairing = self._run.pairing
+        run = self._run
+        pairing = run.pairing
         mismatched = pairing.counter_mismatches
+        foreign = pairing.builder.foreign_frames.get("LoadCell", 0)
+        rejected = {k: v for k, v in run.rejected.items() if v}
         if gone:
             why = f"; the controller {gone}"
+        elif foreign:
+            why = (f"; {foreign} LoadCell frames from another sender came on the bench's ID "
+                   f"({self.codec.frame_id(LoadCell):#05x}): a controller rejects counters out "
+                   "of sequence, or answers that sender. Take the other LoadCell sender off "
+                   "the bus")
         elif mismatched:
             why = (f"; {mismatched} ValveCmd frames came, but none echoed the counter of "
                    "the LoadCell frame it answers. A controller that does not honour the "
                    "reply contract can only be run with --realtime")
+        elif rejected:
+            kinds = ", ".join(f"{k}: {v}" for k, v in sorted(rejected.items()))
+            why = (f"; {sum(rejected.values())} frames came that the bench rejected ({kinds}; "
+                   f"the last: {run.last_rejection}). The controller may be answering, but "
+                   "not in frames the DBC allows: an 11-bit ID, classic CAN (not FD), 8 bytes "
+                   "ending in a good CRC (docs/protocol.md)")
         else:
             why = (". Is the controller on this bus? One that does not answer every frame "
                    "can only be run with --realtime")

@@ -14,16 +14,22 @@ bus observer (``hil watch``, ``hil check LOG``: someone else's) alike:
   gone (a process that exited), the controller counts as **stopped**, recorded once in the
   builder's ``controller_failures``.
 
-Where the no-false-pass work (issue 13) goes, so that it is written once for both users:
+Provenance (issue 13), written once for both users:
 
-- *Frame provenance.* :meth:`ReplyPairing.reply` receives the whole ValveCmd: a command that
-  answers nothing (forged, unsolicited, Mode WATCHDOG with a valve open) is classified there, with
-  its own count beside ``late_replies`` and ``counter_mismatches``. :meth:`ReplyPairing.sent` is
-  called for every LoadCell frame the bench sent or the observer saw: a second LoadCell sender on
-  the bench's ID shows as a counter sent twice, or out of sequence, there.
+- *Unsolicited commands.* :meth:`ReplyPairing.reply` receives the whole ValveCmd. A Mode WATCHDOG
+  command is never a reply: with both valves closed it is the watchdog close the protocol allows
+  (``watchdog_closes``); with a valve open it breaks the protocol (a watchdog close closes both
+  valves). That one, and any other command answering no frame (a counter already answered, or
+  one nobody waits for), is **unsolicited**: counted by kind in the builder's
+  ``unsolicited_commands`` (``bus.unsolicited_commands``), and the valve event it made is marked.
+  The caller applies it all the same: a valve driver obeys the bus, and the plant is the valves.
+- *Foreign frames.* Frames on the bench's own IDs that the bench did not send (a second LoadCell
+  sender) are counted by :meth:`ReplyPairing.foreign` (``bus.foreign_frames``); how a frame is
+  known to be foreign is the caller's (the bench knows what it sent, a bystander sees a counter
+  out of sequence). The dead rule names them: a controller that stops answering among foreign
+  LoadCell frames may be answering them.
 - *A time-based dead rule.* :meth:`ReplyPairing._check_dead` is the only place the rule lives; it
-  is given the sample time of the frame that just expired, so "no answer for X s" is a comparison
-  with the sample time of the last answered frame, which :meth:`ReplyPairing.reply` would keep.
+  is given the sample time of the frame that just expired.
 """
 
 from __future__ import annotations
@@ -39,6 +45,13 @@ from hil.trace import TraceRow
 DEAD_AFTER_MISSED = 10
 #: How many expired counters a late reply is still recognised by (older ones are mismatches).
 REMEMBER_EXPIRED = 16
+#: How many answered counters a second answer is still recognised by.
+REMEMBER_ANSWERED = 16
+
+#: Kinds of unsolicited ValveCmd (``bus.unsolicited_commands``), as report.json names them.
+WATCHDOG_VALVE_OPEN = "watchdog_with_a_valve_open"
+ANSWERED_ALREADY = "counter_already_answered"
+NOT_AWAITED = "counter_not_awaited"
 
 
 class ReplyPairing:
@@ -63,6 +76,7 @@ class ReplyPairing:
         missed: frames whose reply did not come (late replies included).
         consecutive_missed: missed since the last answer.
         late_replies: ValveCmds that came after their frame had expired.
+        watchdog_closes: Mode WATCHDOG ValveCmds with both valves closed (allowed, no reply).
         dead: the controller counts as stopped (no more waiting for it).
     """
 
@@ -84,12 +98,14 @@ class ReplyPairing:
         self.missed = 0
         self.consecutive_missed = 0
         self.late_replies = 0
+        self.watchdog_closes = 0
         self.dead = False
         self._on_missed = on_missed
         self._gone = gone
         self._on_never_answered = on_never_answered
         self._seen_by = seen_by
         self._expired: dict[int, None] = {}  # recently expired counters, oldest first
+        self._answered: dict[int, None] = {}  # recently answered counters, oldest first
 
     @property
     def counter_mismatches(self) -> int:
@@ -101,24 +117,55 @@ class ReplyPairing:
         ``row`` is its sample as it reads if no reply comes."""
         self.pending[counter] = (k, sent_s, row)
 
-    def reply(self, frame: ValveCmd, received_s: float) -> TraceRow | None:
-        """Judge one ValveCmd, received at ``received_s`` (the clock of :meth:`sent`).
+    def reply(
+        self, frame: ValveCmd, received_s: float, *, event: int | None = None
+    ) -> TraceRow | None:
+        """Judge one ValveCmd, received at ``received_s`` (the clock of :meth:`sent`); ``event``
+        is the index of the valve event it made in the builder, if it changed the valves.
 
         Returns the row of the frame it answers, with the reply's estimate, valves and latency
-        filled in (that frame no longer pending), or None if it answers nothing (counted as a
-        late reply or a counter mismatch)."""
-        pending = self.pending.pop(frame.echo_counter, None)
+        filled in (that frame no longer pending), or None if it answers nothing: a late reply, a
+        watchdog close, or an unsolicited command (counted by kind; a counter nobody waits for
+        is also a counter mismatch)."""
+        counter = frame.echo_counter
+        if frame.mode is ValveMode.WATCHDOG:
+            # Never the reply, whatever it echoes: a watchdog close echoes the last counter the
+            # controller accepted, which may be the one still pending.
+            if frame.fill or frame.vent:
+                self._unsolicited(WATCHDOG_VALVE_OPEN, event)
+            else:
+                self.watchdog_closes += 1
+            return None
+        pending = self.pending.pop(counter, None)
         if pending is None:
-            if frame.echo_counter in self._expired:
+            if counter in self._expired:
                 self.late_replies += 1  # answered after the next frame left: already missed
-            elif frame.mode is not ValveMode.WATCHDOG:  # a watchdog close echoes on purpose
+            else:
                 self.builder.counter_mismatches += 1
+                self._unsolicited(ANSWERED_ALREADY if counter in self._answered else NOT_AWAITED,
+                                  event)
             return None
         self.answered += 1
         self.consecutive_missed = 0
+        answered = self._answered
+        answered[counter] = None
+        if len(answered) > REMEMBER_ANSWERED:
+            del answered[next(iter(answered))]
         _, sent_s, row = pending
         return row.with_reply(estimate_lbf=frame.estimate_lbf, fill=frame.fill, vent=frame.vent,
                               latency_s=received_s - sent_s)
+
+    def foreign(self, kind: str) -> None:
+        """A frame of ``kind`` (``LoadCell``, ``Setpoint``) on the bench's own IDs that the bench
+        did not send."""
+        foreign = self.builder.foreign_frames
+        foreign[kind] = foreign.get(kind, 0) + 1
+
+    def _unsolicited(self, kind: str, event: int | None) -> None:
+        unsolicited = self.builder.unsolicited_commands
+        unsolicited[kind] = unsolicited.get(kind, 0) + 1
+        if event is not None:
+            self.builder.unsolicited_events.append(event)
 
     def expire(self, before_k: int | None = None) -> None:
         """Frames sent for a sample before ``before_k`` (all of them if None) will not be
@@ -157,5 +204,14 @@ class ReplyPairing:
             self._on_never_answered(gone)
         self.dead = True
         how = gone or (f"stopped answering: no ValveCmd for {self.consecutive_missed} consecutive "
-                       f"LoadCell frames{self._seen_by}")
+                       f"LoadCell frames{self._seen_by}" + self.foreign_note())
         self.builder.controller_failures.append((t_s, how))
+
+    def foreign_note(self) -> str:
+        """What a failure description adds when foreign LoadCell frames were seen, else ''."""
+        loadcells = self.builder.foreign_frames.get("LoadCell", 0)
+        if not loadcells:
+            return ""
+        return (f", among {loadcells} LoadCell frames from another sender on the bench's ID "
+                "(bus.foreign_frames): a controller rejects the counters out of sequence, or "
+                "answers that sender instead")

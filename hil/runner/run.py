@@ -356,7 +356,8 @@ def build_report(
                 "frames_received": result.frames_received,
                 "rejected": dict(sorted(result.rejected.items())),
                 "late_replies": result.late_replies,
-                "own_frames_seen": result.own_frames_seen},
+                "own_frames_seen": result.own_frames_seen,
+                "watchdog_closes": result.watchdog_closes},
         "seed": options.seed,
         "clock": "fast" if options.fast else "realtime",
         "controller_latency_s": options.controller_latency_s if options.fast else None,
@@ -375,6 +376,12 @@ def build_report(
             "final_cylinder_air_kg": record.final_cylinder_air_kg,
             "initial_buoyancy_lbf": record.initial_buoyancy_lbf,
             "counter_mismatches": record.counter_mismatches,
+            # Who sent what (bus.foreign_frames, bus.unsolicited_commands); the events are
+            # indices into the valve events the bus log gives back.
+            "foreign_frames": dict(sorted((record.foreign_frames or {}).items())),
+            "unsolicited_commands": dict(sorted((record.unsolicited_commands or {}).items())),
+            "unsolicited_valve_events": [int(i) for i in
+                                         np.flatnonzero(record.valve_unsolicited)],
             "limits": limits,
         },
         "controller_failures": [{"t_s": t, "how": how} for t, how in record.controller_failures],

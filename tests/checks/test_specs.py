@@ -43,8 +43,10 @@ def runs():
 
 
 def expected_names(*, estimate: bool, bus: bool) -> list[str]:
+    """``bus``: with the rejected frames given (the provenance checks are always judged)."""
     return [name for name, spec in SPECS.items()
-            if (estimate or spec.family != "estimate") and (bus or spec.family != "bus")]
+            if (estimate or spec.family != "estimate")
+            and (bus or name != "bus.rejected_frames")]
 
 
 def assert_as_declared(measurements, names, deadband_lbf):

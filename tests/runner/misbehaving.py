@@ -21,6 +21,10 @@ from hil.protocol import (
 class MisbehavingNode:
     """Answers LoadCell frames through :meth:`answer`, which subclasses make wrong."""
 
+    #: Sends a ControllerStatus before every 10th answer (a node that is not the controller
+    #: does not).
+    heartbeats = True
+
     def __init__(self, channel: str):
         self.codec = load_codec()
         self.bus = can.Bus(interface="virtual", channel=channel)
@@ -44,7 +48,7 @@ class MisbehavingNode:
             if msg is None or msg.arbitration_id != loadcell_id:
                 continue
             frame = self.codec.decode(msg)
-            if self.frames % 10 == 0:
+            if self.heartbeats and self.frames % 10 == 0:
                 self.send(ControllerStatus(ControllerState.RUN, counter=self.frames & 0xFF))
             for reply in self.answer(frame):
                 self.send(reply)
@@ -120,3 +124,69 @@ class Garbage(MisbehavingNode):
             self.bus.send(can.Message(arbitration_id=0x3F1, data=b"\x01\x02",
                                       is_extended_id=False))
         return [good]
+
+
+class BadCrcReplies(MisbehavingNode):
+    """Answers every frame, but with byte 7 (the CRC) wrong: every reply is rejected."""
+
+    def answer(self, frame):
+        msg = self.codec.encode(super().answer(frame)[0])
+        data = bytearray(msg.data)
+        data[7] ^= 0xFF
+        self.bus.send(can.Message(arbitration_id=msg.arbitration_id, data=data,
+                                  is_extended_id=False))
+        return []
+
+
+class ExtendedIdReplies(MisbehavingNode):
+    """Answers every frame, on the ValveCmd's ID as a 29-bit extended ID: every reply is
+    rejected."""
+
+    def answer(self, frame):
+        msg = self.codec.encode(super().answer(frame)[0])
+        self.bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                  is_extended_id=True))
+        return []
+
+
+class WatchdogFiller(MisbehavingNode):
+    """A third node, not the controller: after every ``every``-th LoadCell it sends a ValveCmd
+    with Fill=1 and Mode WATCHDOG echoing that frame's counter (the attack of issue 13). No
+    heartbeats: the controller under test sends those."""
+
+    heartbeats = False
+
+    def __init__(self, channel: str, every: int = 10):
+        super().__init__(channel)
+        self.every = every
+        self.sent = 0
+
+    def answer(self, frame):
+        if self.frames % self.every:
+            return []
+        self.sent += 1
+        return [ValveCmd(True, False, ValveMode.WATCHDOG, frame.counter, 0.0)]
+
+
+class SecondLoadCell(MisbehavingNode):
+    """A second LoadCell sender on the bench's ID: one frame after each of the bench's, with
+    counter + 128, or always ``counter``; ``first``: one frame before the bench sends any."""
+
+    heartbeats = False
+
+    def __init__(self, channel: str, *, counter: int | None = None, first: bool = False):
+        super().__init__(channel)
+        self.counter = counter
+        self.first = first
+        self.sent = 0
+
+    def __enter__(self):
+        if self.first:
+            self.send(LoadCell(30.0, self.counter or 0, False, False, False))
+            self.sent += 1
+        return super().__enter__()
+
+    def answer(self, frame):
+        self.sent += 1
+        counter = (frame.counter + 128) & 0xFF if self.counter is None else self.counter
+        return [LoadCell(frame.force_lbf + 5.0, counter, False, False, False)]

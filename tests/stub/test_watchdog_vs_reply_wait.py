@@ -2,20 +2,21 @@
 
 A controller that has accepted LoadCell *k* and then fails to answer it sends, one watchdog
 period later, a ValveCmd with Mode WATCHDOG echoing *k* (the last accepted counter, as the DBC
-says). In ``--fast`` the bench waits :data:`~hil.runner.loop.LoopOptions.reply_timeout_s`
+says). In ``--fast`` the bench waited :data:`~hil.runner.loop.LoopOptions.reply_timeout_s`
 (0.5 s) for the reply to *k*: as long as the documented watchdog (:data:`hil.protocol.WATCHDOG_S`).
-When the watchdog frame comes inside that wait, today's loop takes it as the reply: the
+When the watchdog frame came inside that wait, the loop on 99ed43f took it as the reply: the
 controller looks alive, every frame "answered" 0.45-0.5 s late with both valves closed, and the
 verdict blames latency (or, when the race goes the other way, a clear error): same inputs,
 different verdicts.
 
-The loop-side fix (hil/runner/loop.py, not this branch's file) is either of: never take a Mode
-WATCHDOG ValveCmd as the reply to a pending frame (apply it as the close it is, count it), or
-wait for a reply for less than the watchdog (e.g. WATCHDOG_S / 2). This test holds for both.
+The fix (hil/runner/loop.py, hil/runner/pairing.py) does both: a Mode WATCHDOG ValveCmd is
+never taken as the reply to a pending frame (it is applied as the close it is, and counted), and
+the fast reply wait defaults to WATCHDOG_S / 2. The test runs with both waits.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import uuid
 
 import can
@@ -54,26 +55,30 @@ class _StopsAnswering:
         self.bus.send(msg, timeout)
 
 
-def test_the_case_is_the_documented_one():
-    assert LoopOptions().reply_timeout_s >= WATCHDOG_S > CONTROLLER_WATCHDOG_S
+def test_the_reply_wait_is_below_the_watchdog():
+    # A controller that got its LoadCell never trips its watchdog while the bench waits.
+    assert LoopOptions().reply_timeout_s < CONTROLLER_WATCHDOG_S < WATCHDOG_S
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13: in --fast a Mode WATCHDOG ValveCmd that comes "
-                   "within the reply wait (0.5 s = the documented watchdog) is taken as the "
-                   "reply; the fix is in hil/runner/loop.py (never take WATCHDOG as a reply, or "
-                   "wait less than WATCHDOG_S)")
-def test_a_watchdog_close_is_never_taken_as_the_reply():
+@pytest.mark.parametrize("reply_timeout_s", [None, WATCHDOG_S])
+def test_a_watchdog_close_is_never_taken_as_the_reply(reply_timeout_s):
+    """With the default wait the watchdog cannot speak inside it; with a wait as long as the
+    watchdog (the old default) it does, and its close is still no reply."""
     channel = f"hil-wd-{uuid.uuid4().hex[:8]}"
     stub_bus = can.Bus(interface="virtual", channel=channel)
     node = ControllerNode(_StopsAnswering(stub_bus), controller="kf",
                           watchdog_s=CONTROLLER_WATCHDOG_S).start()
     try:
-        result = run_bench(RunOptions(controller="external", bus=f"virtual:{channel}",
-                                      duration_s=4.0))
+        options = RunOptions(controller="external", bus=f"virtual:{channel}", duration_s=4.0)
+        if reply_timeout_s is not None:
+            options = dataclasses.replace(options, reply_timeout_s=reply_timeout_s)
+        result = run_bench(options)
     finally:
         node.stop()
         stub_bus.shutdown()
-    assert node.stats().watchdog_trips >= 1  # the controller's watchdog did speak
+    if reply_timeout_s is not None:
+        assert node.stats().watchdog_trips >= 1  # the controller's watchdog did speak
+        assert result.loop.watchdog_closes >= 1  # and the bench saw its close, as no reply
     # Every frame after the 20th went unanswered: missed, and the controller reported stopped.
     assert result.check("timing.missed_replies").value >= 10, result.summary()
     assert result.check("controller.failures").value >= 1, result.summary()
