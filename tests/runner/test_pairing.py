@@ -1,14 +1,17 @@
-"""Reply pairing on its own: what answers, what is late, what mismatches, when a controller is
-stopped. The closed loop and the bus observer both judge replies through this one object."""
+"""Reply pairing on its own: what answers, what is late, what mismatches, what is unsolicited
+or foreign, when a controller is stopped. The closed loop and the bus observer both judge
+replies through this one object."""
 
 from __future__ import annotations
 
 import math
 
+import can
 import pytest
 
 from hil.checks.builder import RecordBuilder
-from hil.protocol import ValveCmd, ValveMode
+from hil.observer import BusObserver
+from hil.protocol import LoadCell, Setpoint, ValveCmd, ValveMode, load_codec
 from hil.runner.pairing import DEAD_AFTER_MISSED, REMEMBER_EXPIRED, ReplyPairing
 from hil.trace import TraceRow
 
@@ -163,3 +166,58 @@ def test_expire_all_finishes_every_pending_frame_oldest_first():
     bench.pairing.expire(None)
     assert [r.t_s for r in bench.missed] == pytest.approx([0.0, 0.1, 0.2])
     assert not bench.pairing.pending and bench.pairing.missed == 3
+
+
+def test_a_watchdog_command_is_never_the_reply_and_with_a_valve_open_is_unsolicited():
+    bench = _Bench()
+    bench.send(0)
+    # A close echoing the pending counter (the controller's last accepted): no reply.
+    assert bench.pairing.reply(_cmd(0, ValveMode.WATCHDOG), 100.2) is None
+    assert bench.pairing.watchdog_closes == 1 and 0 in bench.pairing.pending
+    assert bench.builder.unsolicited_commands == {}
+    # Fill open in a watchdog frame breaks the protocol, whatever it echoes.
+    assert bench.pairing.reply(_cmd(0, ValveMode.WATCHDOG, fill=True), 100.3, event=4) is None
+    assert bench.builder.unsolicited_commands == {"watchdog_with_a_valve_open": 1}
+    assert bench.builder.unsolicited_events == [4]
+    assert bench.pairing.counter_mismatches == 0
+    # The real reply still answers.
+    assert bench.pairing.reply(_cmd(0), 100.4) is not None
+    # Answered again: unsolicited (and, as before, a counter mismatch).
+    assert bench.pairing.reply(_cmd(0, fill=True), 100.5, event=5) is None
+    assert bench.pairing.reply(_cmd(99), 100.6) is None
+    assert bench.builder.unsolicited_commands == {
+        "watchdog_with_a_valve_open": 1, "counter_already_answered": 1, "counter_not_awaited": 1}
+    assert bench.builder.unsolicited_events == [4, 5]
+    assert bench.pairing.counter_mismatches == 2
+    record = bench.builder.build()
+    assert record.unsolicited_commands == bench.builder.unsolicited_commands
+
+
+def _loadcell(counter: int, t_s: float):
+    msg = load_codec().encode(LoadCell(30.0, counter & 0xFF))
+    return can.Message(arbitration_id=msg.arbitration_id, data=msg.data, is_extended_id=False,
+                       timestamp=t_s)
+
+
+def _observe(frames) -> dict:
+    observer = BusObserver(clock="log")
+    observer.on_message_received(load_codec().encode(Setpoint(30.0, 1.25)))
+    for counter, t in frames:
+        observer.on_message_received(_loadcell(counter, t))
+    observer.finish()
+    return observer.record().foreign_frames
+
+
+def test_a_bystander_counts_loadcells_out_of_sequence_as_foreign():
+    one = [(k, 0.1 * k) for k in range(30)]
+    assert _observe(one) == {}
+    # Frames lost on the way (a step of a few, on time) and a new run after a pause: one sender.
+    lost = [(k, 0.1 * k) for k in range(30) if k not in (7, 8, 20)]
+    assert _observe(lost) == {}
+    restart = one + [(k, 4.0 + 0.1 * k) for k in range(30)]
+    assert _observe(restart) == {}
+    # A second sender between the first one's frames: each of its frames is foreign.
+    both = sorted(one + [(k + 128, 0.1 * k + 0.03) for k in range(30)], key=lambda f: f[1])
+    assert _observe(both) == {"LoadCell": 30}
+    # The same frame twice is no sequence either.
+    assert _observe(sorted([*one, (5, 0.51)], key=lambda f: f[1])) == {"LoadCell": 1}
