@@ -23,6 +23,7 @@ from pathlib import Path
 
 import can
 
+from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
 from hil.checks.specs import SPECS
@@ -106,11 +107,20 @@ class BusObserver(can.Listener):
         self._last_row: TraceRow | None = None
         self._last_status: ControllerStatus | None = None
         self._last_loadcell: tuple[int, float] | None = None  # (counter, t)
+        # A listener sees no wait that timed out cleanly: errors 20 ms apart had one between
+        # them (python-can's Notifier waits up to its timeout per call; a dead port raises in
+        # microseconds).
+        self._errors = ErrorStreak(quiet_s=0.02)
+        #: Why this observer stopped receiving (a bus that stayed broken, a listener that
+        #: failed), or None: a watch that stopped receiving is never a pass.
+        self.receiver_failed: str | None = None
 
     # -- feeding -------------------------------------------------------------------------------
 
     def on_message_received(self, msg: can.Message) -> None:
         """One frame seen on the bus (python-can ``Listener``)."""
+        if self._errors.streak:
+            self._errors.ok()
         if self.clock == "auto":
             # Decided once, on the first frame: one clock for the whole observation.
             wall = abs(float(msg.timestamp or 0.0) - time.time()) < 60.0
@@ -119,6 +129,27 @@ class BusObserver(can.Listener):
         if self._t0 is None:
             self._t0 = now
         self.feed(msg, now - self._t0)
+
+    def on_error(self, exc: Exception) -> None:
+        """An error in python-can's ``Notifier`` (``Listener.on_error``); returning keeps its
+        receive thread running, which an unhandled error would end for the rest of the watch.
+
+        A transport error (``can.CanError``: a datagram on the group that is no frame, one
+        glitch) is counted as ``bus_errors``; the bus is taken as broken when errors keep coming
+        with no frame between them (:mod:`hil.bus.health`). Anything else is a listener's own
+        failure (the log cannot be written): the observation can no longer be trusted. Either
+        way :attr:`receiver_failed` says why, and the watch must stop and not pass.
+        """
+        if self.receiver_failed is not None:
+            return
+        if not isinstance(exc, can.CanError):
+            self.receiver_failed = f"stopped receiving at {self.elapsed_s():.1f} s: {_why(exc)}"
+            return
+        self.rejected["bus_errors"] += 1
+        if self._errors.error(time.monotonic()):
+            self.receiver_failed = (
+                f"the bus stayed broken from {self.elapsed_s():.1f} s: {self._errors.streak} "
+                f"errors in a row over {self._errors.broken_for_s:.2f} s, the last: {_why(exc)}")
 
     def feed(self, msg: can.Message, t_s: float) -> None:
         """One frame, seen at ``t_s`` seconds into the observation."""
@@ -261,6 +292,10 @@ class BusObserver(can.Listener):
             latency_ms=row.latency_s * 1e3, schedule_error_us=row.schedule_error_s * 1e6,
             **common,
         )
+
+
+def _why(error: BaseException) -> str:
+    return f"{type(error).__name__}: {error}" if str(error) else type(error).__name__
 
 
 def observe_log(path: str | Path, codec: Codec | None = None) -> BusObserver:

@@ -161,6 +161,18 @@ def open_bus(spec: str | BusSpec | None = None, **kwargs: Any) -> can.BusABC:
     return bus
 
 
+def hears_own_frames(bus: can.BusABC) -> bool:
+    """Whether ``bus`` hands a node the frames it sent itself, as if another node had sent them.
+
+    python-can's udp_multicast always does (the group's datagrams loop back to every member on
+    the host, the sender too); virtual and SocketCAN buses do when opened with
+    ``receive_own_messages``.
+    """
+    if type(bus).__name__ == "UdpMulticastBus":
+        return True
+    return bool(getattr(bus, "receive_own_messages", False))
+
+
 def _resolve_config(kwargs: dict[str, Any]) -> dict[str, Any]:
     """What python-can will use, to name it in errors and to pick per-interface defaults."""
     given = {k: v for k, v in kwargs.items() if k not in ("config_context", "ignore_config")}

@@ -6,13 +6,17 @@ and the heartbeats from ControllerStatus. The bus carries the measured force and
 estimate, not the plant's true force or its air: the stability, gas and off-bottom checks are shown
 as not judged (a ``hil run`` judges them; its bench knows the plant).
 
-Ends with ``q``, Ctrl-C or ``--duration``, then prints the checks. Exit codes: 0 every judged check
-passed, 1 one failed, 2 inconclusive or nothing to judge, 3 usage or setup error.
+Ends with ``q``, Ctrl-C or ``--duration``, then prints the checks. A frame the bus cannot deliver
+(a stray datagram on a udp_multicast group) is counted as a bus error and the watch goes on; a bus
+that stays broken, or a receiver that stops for any reason, ends the watch at once, and its verdict
+is never a pass. Exit codes: 0 every judged check passed, 1 one failed, 2 inconclusive (the
+receiver stopped) or nothing to judge, 3 usage or setup error.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import threading
 import time
 from pathlib import Path
@@ -21,7 +25,7 @@ import can
 from rich.console import Console
 
 from hil.bus import multicast, open_bus
-from hil.checks import verdict
+from hil.checks import Verdict, verdict
 from hil.cli import exit_code
 from hil.cli.argtypes import duration_s
 from hil.cli.check import add_limit_argument, limits_from, print_checks
@@ -110,20 +114,32 @@ def _run(args: argparse.Namespace) -> int:
         console.print(f"hil watch: {spec} (Ctrl-C stops)", highlight=False)
     notifier = can.Notifier(bus, listeners, timeout=0.1)
     deadline = time.monotonic() + args.duration if args.duration else None
+    stopped = None
     try:
         view.attach(observer)
         while not stop.wait(0.1):
             if deadline is not None and time.monotonic() >= deadline:
+                break
+            stopped = observer.receiver_failed or _receiver_gone(notifier, observer)
+            if stopped:
                 break
     except KeyboardInterrupt:
         pass
     finally:
         view.close()
         notifier.stop()  # stops the listeners too: the log is complete
-        bus.shutdown()
+        # A bus whose other end has gone (a closed pty) fails to say goodbye: nothing to do.
+        with contextlib.suppress(can.CanError, OSError):
+            bus.shutdown()
     observer.finish()
     console.print(f"hil watch: {observer.frames} frames in {observer.elapsed_s():.1f} s on "
                   f"{spec}" + (f", recorded in {args.log}" if args.log else ""), highlight=False)
+    if observer.rejected:  # a stray datagram, a bad frame: counted, and the watch went on
+        console.print("hil watch: rejected " + ", ".join(
+            f"{kind}: {n}" for kind, n in sorted(observer.rejected.items())), highlight=False)
+    if stopped:
+        console.print(f"[yellow]hil watch: the receiver stopped[/]: {stopped}; what came after "
+                      "was not seen, so the watch cannot pass", highlight=False)
     if not observer.builder.rows:
         console.print("[yellow]nothing to judge[/]: no LoadCell frame with a known setpoint was "
                       "seen", highlight=False)
@@ -131,5 +147,23 @@ def _run(args: argparse.Namespace) -> int:
     measurements = judge_record(observer.record(), limits, rejected=observer.rejected,
                                 has_true_force=False)
     outcome = verdict(measurements)
+    if stopped and outcome is Verdict.PASS:
+        # What was seen passed, but not all of what happened was seen.
+        outcome = Verdict.INCONCLUSIVE
     print_checks(console, measurements, outcome, show_estimate=True)
     return exit_code(outcome)
+
+
+def _receiver_gone(notifier: can.Notifier, observer: BusObserver) -> str | None:
+    """Why python-can's receive thread has ended while the watch still runs, or None.
+
+    The observer handles every error (``on_error``), so the thread should never end; if it does
+    anyway (an error python-can does not pass to listeners), the watch must not pass on the
+    frames it saw before. ``_readers`` is the Notifier's list of its threads (python-can 4.x).
+    """
+    threads = [r for r in getattr(notifier, "_readers", ()) if isinstance(r, threading.Thread)]
+    if any(not thread.is_alive() for thread in threads):
+        error = notifier.exception
+        return (f"python-can's receive thread ended at {observer.elapsed_s():.1f} s"
+                + (f": {type(error).__name__}: {error}" if error is not None else ""))
+    return None

@@ -18,13 +18,15 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import can
 
+from hil.bus import hears_own_frames
+from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
 from hil.errors import ControllerError
@@ -51,6 +53,16 @@ from hil.units import n_to_lbf
 CONTROLLER_LATENCY_S = 0.01
 #: Fast mode: the wall-clock wait for each reply.
 REPLY_TIMEOUT_S = 0.5
+#: The channel of every frame in the bus log: one bus, one channel, whatever the transport calls
+#: it. python-can's writers make it channel 1 in BLF and ASC and ``can0`` in candump's ``.log``
+#: (so ``canplayer vcan0=can0`` replays all of it), and read it back as 0 (``can0``).
+LOG_CHANNEL = 0
+#: The bench's sent frames a bus that loops them back may still echo (udp_multicast does at
+#: once; the bound only keeps a lost echo from being waited for for ever).
+_ECHOES_KEPT = 64
+#: After this many transport errors in a row, wait this long before trying again: a broken
+#: transport raises at once, and the loop must not spin on it until it is taken as broken.
+_ERROR_BACKOFF_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -138,6 +150,11 @@ class _Run:
     last_row: TraceRow | None = None
     last_status: ControllerStatus | None = None
     bus_dead: bool = False
+    recv_errors: ErrorStreak = field(default_factory=ErrorStreak)
+    send_errors: ErrorStreak = field(default_factory=ErrorStreak)
+    # (arbitration ID, data) of the frames sent whose echo has not come back yet, on a bus that
+    # echoes them (udp_multicast); None on one that does not.
+    echoes: deque | None = None
     bus_failure: tuple[float, str] | None = None  # (t_s, what) until it is known who failed
 
 
@@ -204,6 +221,7 @@ class ClosedLoop:
             codec.frame_id(ControllerStatus): ControllerStatus,
         }
         self._own_ids = {codec.frame_id(LoadCell), codec.frame_id(Setpoint)}
+        self._hears_itself = hears_own_frames(bus)
 
     @property
     def builder(self) -> RecordBuilder | None:
@@ -243,7 +261,8 @@ class ClosedLoop:
         last_setpoint_t = -math.inf
         aborted = False
         wall_start = time.perf_counter()
-        self._run = run = _Run(builder, pairing, state, t0=wall_start)
+        self._run = run = _Run(builder, pairing, state, t0=wall_start,
+                               echoes=deque(maxlen=_ECHOES_KEPT) if self._hears_itself else None)
         nan = math.nan
         try:
             for k in range(samples):
@@ -380,35 +399,69 @@ class ClosedLoop:
         try:
             self.bus.send(msg)
         except can.CanError as error:
-            self._bus_failed(error)
+            self._bus_error(run.send_errors, error)
             return wall
+        if run.send_errors.streak:
+            run.send_errors.ok()
         run.sent += 1
+        echoes = run.echoes
+        if echoes is not None:
+            echoes.append((msg.arbitration_id, bytes(msg.data)))
         if self.on_frame is not None:
+            # After the send: the channel is the log's, not a routing request to the bus.
+            msg.channel = LOG_CHANNEL
             self.on_frame(msg)
         return wall
 
     def _recv(self, timeout: float) -> can.Message | None:
-        """``bus.recv`` that turns a broken bus into a recorded failure, not a crash."""
-        if self._run.bus_dead:
+        """``bus.recv`` that counts a transport error and waits on for the rest of ``timeout``;
+        a bus that stays broken becomes a recorded failure, not a crash."""
+        run = self._run
+        if run.bus_dead:
             if timeout > 0 and not self.options.fast:
                 time.sleep(timeout)
             return None
-        try:
-            return self.bus.recv(timeout=timeout)
-        except can.CanError as error:
-            self._bus_failed(error)
-            return None
+        deadline = time.perf_counter() + timeout
+        while True:
+            try:
+                msg = self.bus.recv(timeout=timeout)
+            except can.CanError as error:
+                # One bad datagram (a stray byte sent to a udp_multicast group) or one glitch:
+                # counted, and the wait goes on, so that the reply it was waiting for counts.
+                streak = run.recv_errors
+                if self._bus_error(streak, error):
+                    return None
+                timeout = deadline - time.perf_counter()
+                if streak.streak >= streak.after_errors and timeout > 0:
+                    time.sleep(min(_ERROR_BACKOFF_S, timeout))
+                    timeout = deadline - time.perf_counter()
+                if timeout <= 0:
+                    return None
+                continue
+            if run.recv_errors.streak:
+                run.recv_errors.ok()
+            return msg
 
-    def _bus_failed(self, error: Exception) -> None:
+    def _bus_error(self, streak: ErrorStreak, error: Exception) -> bool:
+        """Count one transport error; True (and the bus failed) once errors keep coming."""
+        run = self._run
+        run.rejected["bus_errors"] += 1
+        if not streak.error(time.perf_counter()):
+            return False
+        self._bus_failed(
+            f"the bus failed: {streak.streak} errors in a row over "
+            f"{streak.broken_for_s:.2f} s, the last: {error}")
+        return True
+
+    def _bus_failed(self, why: str) -> None:
         # A controller that dies can take its end of the bus with it (an slcan pty closes).
         # Let the plant run on with the valves as they were, and say which it was once known:
         # a killed process closes its end a moment before it can be reaped, and the loop must
         # not wait for that.
         run = self._run
         run.bus_dead = True
-        run.rejected["bus_errors"] += 1
         if run.pairing.stop():
-            run.bus_failure = (run.state.t_s, f"the bus failed: {error}")
+            run.bus_failure = (run.state.t_s, why)
 
     def _settle_bus_failure(self, final: bool) -> None:
         """Record a pending bus failure as what the controller says happened, or, at the end,
@@ -465,9 +518,20 @@ class ClosedLoop:
         return frame.echo_counter
 
     def _log(self, msg: can.Message, t_s: float) -> None:
-        if self.on_frame is not None:
-            msg.timestamp = t_s
-            self.on_frame(msg)
+        """Log a received frame, unless it is the echo of one the bench sent (logged when sent):
+        a bus log holds each frame once, and who sent it (``is_rx``) on every transport."""
+        if self.on_frame is None:
+            return
+        echoes = self._run.echoes
+        if echoes and msg.arbitration_id in self._own_ids and not msg.is_extended_id:
+            key = (msg.arbitration_id, bytes(msg.data))
+            if key in echoes:
+                echoes.remove(key)
+                return
+        msg.timestamp = t_s
+        msg.is_rx = True
+        msg.channel = LOG_CHANNEL
+        self.on_frame(msg)
 
     def _await_reply(self, counter: int) -> None:
         """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""

@@ -1,0 +1,125 @@
+"""The loop's and the watcher's bus edge: a bus log that says who sent each frame, on one channel;
+one error is not a broken bus; a watcher that stopped receiving is never a pass.
+
+(udp_multicast, with stray datagrams and looped-back frames, is in ``tests/bus``.)
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import can
+import pytest
+
+from hil.bus.health import BROKEN_AFTER_ERRORS, BROKEN_AFTER_S, ErrorStreak
+from hil.checks import Verdict
+from hil.runner.run import RunOptions, run_bench
+
+BENCH_IDS = {0x080, 0x100}  # Setpoint, LoadCell
+CONTROLLER_IDS = {0x101, 0x700}  # ValveCmd, ControllerStatus
+
+
+@pytest.mark.parametrize(("bus_log", "channel"), [
+    ("bus.blf", 0), ("bus.asc", 0), ("bus.log", "can0"),
+])
+def test_the_bus_log_says_who_sent_each_frame_on_one_channel(tmp_path, bus_log, channel):
+    out = tmp_path / "run"
+    result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=20,
+                                  out_dir=out, bus_log=bus_log))
+    assert result.verdict is Verdict.PASS, result.summary()
+    frames = list(can.LogReader(str(out / bus_log)))
+    assert {m.arbitration_id for m in frames} == BENCH_IDS | CONTROLLER_IDS
+    assert {m.is_rx for m in frames if m.arbitration_id in BENCH_IDS} == {False}
+    assert {m.is_rx for m in frames if m.arbitration_id in CONTROLLER_IDS} == {True}
+    # One bus, one channel: python-can's writers name it 1 in BLF and ASC (read back as 0) and
+    # can0 in candump's format, so `canplayer vcan0=can0 -I bus.log` plays every frame. On
+    # edf1828 the ValveCmds took the trailing digit of the virtual bus's name ("hil-PID-1").
+    assert {m.channel for m in frames} == {channel}
+    if bus_log == "bus.log":
+        lines = (out / bus_log).read_text().splitlines()
+        assert all(line.split()[1] == "can0" for line in lines)
+        assert {line.split()[-1] for line in lines} == {"T", "R"}
+
+
+def test_one_error_is_counted_and_not_a_broken_bus():
+    streak = ErrorStreak()
+    t = 0.0
+    for _ in range(1000):  # a bad frame now and then, with good calls between them
+        assert not streak.error(t)
+        streak.ok()
+        t += 0.001
+    assert streak.errors == 1000 and streak.streak == 0
+
+
+def test_errors_that_keep_coming_are_a_broken_bus():
+    streak = ErrorStreak()
+    t = 0.0
+    broken_at = None
+    while broken_at is None:
+        if streak.error(t):
+            broken_at = t
+        t += 20e-6  # a dead pseudo-terminal raises every call, at once
+    assert broken_at == pytest.approx(BROKEN_AFTER_S, abs=1e-4)
+    # A burst of many errors in no time is not enough: they must last.
+    burst = ErrorStreak()
+    assert not any(burst.error(1e-6 * i) for i in range(10_000))
+    # Nor are a few errors over a long time.
+    few = ErrorStreak()
+    assert not any(few.error(0.1 * i) for i in range(BROKEN_AFTER_ERRORS - 1))
+
+
+def test_errors_far_apart_are_separate_bad_frames_to_a_listener():
+    # A Notifier's listener sees no clean waits: a quiet spell between errors stands for one.
+    streak = ErrorStreak(quiet_s=0.02)
+    assert not any(streak.error(0.05 * i) for i in range(100))  # a stray every 50 ms, 5 s
+    assert any(streak.error(5.0 + 0.001 * i) for i in range(1000))  # a flood, 1 ms apart
+
+
+def _slcan(msg: can.Message) -> bytes:
+    return f"t{msg.arbitration_id:03X}{msg.dlc}{bytes(msg.data).hex().upper()}\r".encode()
+
+
+def test_a_watcher_whose_receiver_died_does_not_pass(tmp_path):
+    # A passing run, played to `hil watch` over an slcan pseudo-terminal as an adapter would
+    # report it, in real time; then the adapter goes away (the pty closes) and every read
+    # fails. On edf1828 python-can's receive thread died on the first error, the watch froze
+    # until --duration and then passed on what it had seen.
+    recorded = tmp_path / "recorded"
+    run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=4, out_dir=recorded))
+    frames = list(can.LogReader(str(recorded / "bus.blf")))
+    frames.sort(key=lambda m: m.timestamp)
+    master, slave = os.openpty()
+    watch = subprocess.Popen(
+        [sys.executable, "-m", "hil", "watch", "--bus", f"slcan:{os.ttyname(slave)}",
+         "--duration", "30", "--no-dashboard"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert watch.stdout.readline().startswith("hil watch:")
+        start = time.perf_counter()
+        for msg in frames:
+            delay = start + msg.timestamp - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            os.write(master, _slcan(msg))
+        os.close(master)
+        master = None
+        closed = time.perf_counter()
+        said, err = watch.communicate(timeout=20)
+        ended_after_s = time.perf_counter() - closed
+    finally:
+        if master is not None:
+            os.close(master)
+        os.close(slave)
+        if watch.poll() is None:
+            watch.kill()
+            watch.wait(timeout=10)
+    assert "Traceback" not in err, err
+    said = " ".join(said.split())
+    assert "hil watch: the receiver stopped: the bus stayed broken" in said, said
+    assert "Could not read from serial device" in said
+    assert watch.returncode == 2, said  # inconclusive: never 0
+    assert "verdict: inconclusive" in said
+    assert ended_after_s < 15  # at once, not at --duration (30 s); typically under a second
