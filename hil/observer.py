@@ -49,6 +49,10 @@ NEEDS_PLANT: dict[str, str] = {
     for name, spec in SPECS.items() if spec.needs_plant
 }
 
+#: How long the receive thread rests after each error once errors come in a row.
+_ERROR_BACKOFF_S = 0.005
+
+
 def needs_plant(name: str) -> str | None:
     """Why check ``name`` cannot be judged from the bus alone, or None if it can."""
     return NEEDS_PLANT.get(name)
@@ -146,10 +150,15 @@ class BusObserver(can.Listener):
             self.receiver_failed = f"stopped receiving at {self.elapsed_s():.1f} s: {_why(exc)}"
             return
         self.rejected["bus_errors"] += 1
-        if self._errors.error(time.monotonic()):
+        errors = self._errors
+        if errors.error(time.monotonic()):
             self.receiver_failed = (
-                f"the bus stayed broken from {self.elapsed_s():.1f} s: {self._errors.streak} "
-                f"errors in a row over {self._errors.broken_for_s:.2f} s, the last: {_why(exc)}")
+                f"the bus stayed broken from {self.elapsed_s():.1f} s: {errors.streak} "
+                f"errors in a row over {errors.broken_for_s:.2f} s, the last: {_why(exc)}")
+        elif errors.streak >= errors.after_errors:
+            # A broken port raises at once, every call: do not spin the receive thread on it
+            # (this runs on that thread) while the streak decides.
+            time.sleep(_ERROR_BACKOFF_S)
 
     def feed(self, msg: can.Message, t_s: float) -> None:
         """One frame, seen at ``t_s`` seconds into the observation."""

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import can
 
+from hil.bus.health import ErrorStreak
 from hil.errors import ConfigError
 from hil.files import MAX_LOG_BYTES, check_regular_file
 from hil.protocol import Codec, load_codec
@@ -35,6 +36,8 @@ class ReplayStats:
     wall_s: float = 0.0
     recorded_s: float = 0.0
     stopped: bool = False
+    #: Why the replay ended early because the bus stayed broken (every send failing), or None.
+    bus_broken: str | None = None
     by_id: dict[int, int] = field(default_factory=dict)
 
 
@@ -193,6 +196,7 @@ def replay(
     """
     stats = ReplayStats()
     start = time.perf_counter()
+    errors = ErrorStreak()
     first = last = None
     reader = log_messages(path)
     try:
@@ -209,9 +213,17 @@ def replay(
                 last = msg.timestamp
                 try:
                     bus.send(msg)
-                except can.CanError:
+                except can.CanError as error:
+                    # One frame the bus would not take is counted; a bus that refuses every
+                    # frame for a while is gone, and the rest of the log is not played into it.
                     stats.failed += 1
+                    if errors.error(time.perf_counter()):
+                        stats.bus_broken = (f"the bus stayed broken: {errors.streak} frames in "
+                                            f"a row could not be sent, the last: {error}")
+                        break
                     continue
+                if errors.streak:
+                    errors.ok()
                 stats.sent += 1
                 stats.by_id[msg.arbitration_id] = stats.by_id.get(msg.arbitration_id, 0) + 1
         except KeyboardInterrupt:

@@ -12,9 +12,11 @@ Exit codes: 0 every frame sent, 1 some frames could not be sent, 3 usage or setu
 from __future__ import annotations
 
 import argparse
+import contextlib
 import threading
 from pathlib import Path
 
+import can
 from rich.console import Console
 
 from hil.bus import multicast, open_bus
@@ -68,13 +70,17 @@ def _run(args: argparse.Namespace) -> int:
                        error_frames=args.error_frames, skip_s=args.skip, gap_s=args.gap,
                        stop=stop)
     finally:
-        bus.shutdown()
+        # A bus whose other end has gone (a closed pty) fails to say goodbye: nothing to do.
+        with contextlib.suppress(can.CanError, OSError):
+            bus.shutdown()
     console.print(
         f"{'stopped after' if stats.stopped else 'replayed'} {stats.sent} frames "
         f"({stats.recorded_s:.1f} s recorded) in {stats.wall_s:.1f} s wall"
         + (f"; {stats.skipped} left out" if stats.skipped else "")
         + (f"; [red]{stats.failed} could not be sent[/]" if stats.failed else ""),
         highlight=False)
+    if stats.bus_broken:
+        console.print(f"[red]hil replay: stopped early[/]: {stats.bus_broken}", highlight=False)
     if stats.stopped:
         return 130
     return 1 if stats.failed else 0

@@ -104,6 +104,7 @@ def test_a_watcher_whose_receiver_died_does_not_pass(tmp_path):
             if delay > 0:
                 time.sleep(delay)
             os.write(master, _slcan(msg))
+        time.sleep(0.5)  # a closing pty discards what its other end has not read yet
         os.close(master)
         master = None
         closed = time.perf_counter()
@@ -123,3 +124,35 @@ def test_a_watcher_whose_receiver_died_does_not_pass(tmp_path):
     assert watch.returncode == 2, said  # inconclusive: never 0
     assert "verdict: inconclusive" in said
     assert ended_after_s < 15  # at once, not at --duration (30 s); typically under a second
+
+
+def test_a_replay_into_a_bus_that_stays_broken_stops_early(tmp_path):
+    # The adapter goes away as the replay starts: every send fails from then on. Each failure
+    # is counted, and the replay stops once they keep coming instead of playing the whole
+    # 20 s log into nothing (on edf1828 it did, and its shutdown raised a traceback).
+    recorded = tmp_path / "recorded"
+    run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=20, out_dir=recorded))
+    master, slave = os.openpty()
+    replay = subprocess.Popen(
+        [sys.executable, "-m", "hil", "replay", str(recorded / "bus.blf"), "--bus",
+         f"slcan:{os.ttyname(slave)}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    try:
+        assert replay.stdout.readline().startswith("hil replay:")
+        os.close(master)
+        master = None
+        started = time.perf_counter()
+        out, err = replay.communicate(timeout=60)
+        took_s = time.perf_counter() - started
+    finally:
+        if master is not None:
+            os.close(master)
+        os.close(slave)
+        if replay.poll() is None:
+            replay.kill()
+            replay.wait(timeout=10)
+    said = " ".join(out.split())
+    assert "Traceback" not in err, err
+    assert replay.returncode == 1, said
+    assert "hil replay: stopped early: the bus stayed broken" in said
+    assert took_s < 15  # not the log's 20 s
