@@ -131,6 +131,8 @@ def _run(args: argparse.Namespace) -> int:
         # A bus whose other end has gone (a closed pty) fails to say goodbye: nothing to do.
         with contextlib.suppress(can.CanError, OSError):
             bus.shutdown()
+    # The receiver may have stopped in the watch's last moment, or before a Ctrl-C.
+    stopped = stopped or observer.receiver_failed
     observer.finish()
     console.print(f"hil watch: {observer.frames} frames in {observer.elapsed_s():.1f} s on "
                   f"{spec}" + (f", recorded in {args.log}" if args.log else ""), highlight=False)

@@ -184,3 +184,25 @@ def test_stub_process_answers_each_loadcell_over_vcan0(stub, bench):
 
     assert stub.stop() == 0, stub.stderr()
     assert "Traceback" not in stub.stderr()
+
+
+@pytest.mark.parametrize(("bus_log", "channel"), [("bus.blf", 0), ("bus.log", "can0")])
+def test_the_bench_logs_who_sent_each_frame_over_vcan0(stub, vcan_channel, tmp_path, bus_log,
+                                                       channel):
+    # python-can marks every frame a SocketCAN socket receives from this host is_rx False
+    # (the kernel's MSG_DONTROUTE for local senders): on edf1828 the bench logged the
+    # controller's frames as Tx, and named the channel vcan0. The verdict is not judged here
+    # (the guest is slow); who sent what, and one channel, are.
+    from hil.runner.run import RunOptions, run_bench
+
+    out = tmp_path / "run"
+    run_bench(RunOptions(controller="external", bus=f"socketcan:{vcan_channel}", fast=False,
+                         duration_s=5, out_dir=out, bus_log=bus_log))
+    frames = list(can.LogReader(str(out / bus_log)))
+    controller_ids = {CODEC.frame_id(ValveCmd), CODEC.frame_id(ControllerStatus)}
+    controller = [m for m in frames if m.arbitration_id in controller_ids]
+    bench = [m for m in frames if m.arbitration_id not in controller_ids]
+    assert controller, "the stub answered nothing"
+    assert {m.is_rx for m in bench} == {False}
+    assert {m.is_rx for m in controller} == {True}
+    assert {m.channel for m in frames} == {channel}
