@@ -57,11 +57,12 @@ REPLY_TIMEOUT_S = 0.5
 #: it. python-can's writers make it channel 1 in BLF and ASC and ``can0`` in candump's ``.log``
 #: (so ``canplayer vcan0=can0`` replays all of it), and read it back as 0 (``can0``).
 LOG_CHANNEL = 0
-#: The bench's sent frames a bus that loops them back may still echo (udp_multicast does at
-#: once; the bound only keeps a lost echo from being waited for for ever).
+#: At most this many sent frames wait for their echo on a bus that loops them back (udp_multicast
+#: echoes at once; the bound only keeps a lost echo from being waited for for ever).
 _ECHOES_KEPT = 64
-#: After this many transport errors in a row, wait this long before trying again: a broken
-#: transport raises at once, and the loop must not spin on it until it is taken as broken.
+#: Once receive errors come in a row (``ErrorStreak.after_errors``), rest this long between
+#: tries: a broken transport raises at once, and the loop must not spin on it until it is taken
+#: as broken.
 _ERROR_BACKOFF_S = 0.005
 
 
@@ -261,8 +262,10 @@ class ClosedLoop:
         last_setpoint_t = -math.inf
         aborted = False
         wall_start = time.perf_counter()
+        # Echoes matter only to the bus log: without one, nothing is kept.
+        echoes = self._hears_itself and self.on_frame is not None
         self._run = run = _Run(builder, pairing, state, t0=wall_start,
-                               echoes=deque(maxlen=_ECHOES_KEPT) if self._hears_itself else None)
+                               echoes=deque(maxlen=_ECHOES_KEPT) if echoes else None)
         nan = math.nan
         try:
             for k in range(samples):
