@@ -25,6 +25,8 @@ from types import MappingProxyType
 
 import can
 
+from hil.bus import hears_own_frames
+from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
 from hil.errors import ControllerError
@@ -57,6 +59,14 @@ REPLY_TIMEOUT_S = WATCHDOG_S / 2
 #: How many of its own recent frames the bench recognises when the bus loops them back
 #: (udp_multicast does): at 1 kHz, about half a second of frames.
 REMEMBER_SENT = 1024
+#: The channel of every frame in the bus log: one bus, one channel, whatever the transport calls
+#: it. python-can's writers make it channel 1 in BLF and ASC and ``can0`` in candump's ``.log``
+#: (so ``canplayer vcan0=can0`` replays all of it), and read it back as 0 (``can0``).
+LOG_CHANNEL = 0
+#: Once receive errors come in a row (``ErrorStreak.after_errors``), rest this long between
+#: tries: a broken transport raises at once, and the loop must not spin on it until it is taken
+#: as broken.
+_ERROR_BACKOFF_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -150,6 +160,8 @@ class _Run:
     last_row: TraceRow | None = None
     last_status: ControllerStatus | None = None
     bus_dead: bool = False
+    recv_errors: ErrorStreak = field(default_factory=ErrorStreak)
+    send_errors: ErrorStreak = field(default_factory=ErrorStreak)
     bus_failure: tuple[float, str] | None = None  # (t_s, what) until it is known who failed
 
 
@@ -217,6 +229,7 @@ class ClosedLoop:
         }
         self._own_ids = {codec.frame_id(LoadCell): "LoadCell",
                          codec.frame_id(Setpoint): "Setpoint"}
+        self._hears_itself = hears_own_frames(bus)
 
     @property
     def builder(self) -> RecordBuilder | None:
@@ -391,7 +404,11 @@ class ClosedLoop:
         return wall
 
     def _remember(self, msg: can.Message) -> None:
-        """``msg`` was sent: its echo, if the bus loops it back, is the bench's own frame."""
+        """``msg`` was sent: its echo, if the bus loops it back, is the bench's own frame. On a
+        bus that does not loop frames back nothing is kept: any frame on the bench's IDs is then
+        another sender's."""
+        if not self._hears_itself:
+            return
         run = self._run
         key = (msg.arbitration_id, bytes(msg.data))
         sent = run.sent_frames
@@ -427,35 +444,66 @@ class ClosedLoop:
         try:
             self.bus.send(msg)
         except can.CanError as error:
-            self._bus_failed(error)
+            self._bus_error(run.send_errors, error)
             return wall
+        if run.send_errors.streak:
+            run.send_errors.ok()
         run.sent += 1
         if self.on_frame is not None:
+            # After the send: the channel is the log's, not a routing request to the bus.
+            msg.channel = LOG_CHANNEL
             self.on_frame(msg)
         return wall
 
     def _recv(self, timeout: float) -> can.Message | None:
-        """``bus.recv`` that turns a broken bus into a recorded failure, not a crash."""
-        if self._run.bus_dead:
+        """``bus.recv`` that counts a transport error and waits on for the rest of ``timeout``;
+        a bus that stays broken becomes a recorded failure, not a crash."""
+        run = self._run
+        if run.bus_dead:
             if timeout > 0 and not self.options.fast:
                 time.sleep(timeout)
             return None
-        try:
-            return self.bus.recv(timeout=timeout)
-        except can.CanError as error:
-            self._bus_failed(error)
-            return None
+        deadline = time.perf_counter() + timeout
+        while True:
+            try:
+                msg = self.bus.recv(timeout=timeout)
+            except can.CanError as error:
+                # One bad datagram (a stray byte sent to a udp_multicast group) or one glitch:
+                # counted, and the wait goes on, so that the reply it was waiting for counts.
+                streak = run.recv_errors
+                if self._bus_error(streak, error):
+                    return None
+                timeout = deadline - time.perf_counter()
+                if streak.streak >= streak.after_errors and timeout > 0:
+                    time.sleep(min(_ERROR_BACKOFF_S, timeout))
+                    timeout = deadline - time.perf_counter()
+                if timeout <= 0:
+                    return None
+                continue
+            if run.recv_errors.streak:
+                run.recv_errors.ok()
+            return msg
 
-    def _bus_failed(self, error: Exception) -> None:
+    def _bus_error(self, streak: ErrorStreak, error: Exception) -> bool:
+        """Count one transport error; True (and the bus failed) once errors keep coming."""
+        run = self._run
+        run.rejected["bus_errors"] += 1
+        if not streak.error(time.perf_counter()):
+            return False
+        self._bus_failed(
+            f"the bus failed: {streak.streak} errors in a row over "
+            f"{streak.broken_for_s:.2f} s, the last: {error}")
+        return True
+
+    def _bus_failed(self, why: str) -> None:
         # A controller that dies can take its end of the bus with it (an slcan pty closes).
         # Let the plant run on with the valves as they were, and say which it was once known:
         # a killed process closes its end a moment before it can be reaped, and the loop must
         # not wait for that.
         run = self._run
         run.bus_dead = True
-        run.rejected["bus_errors"] += 1
         if run.pairing.stop():
-            run.bus_failure = (run.state.t_s, f"the bus failed: {error}")
+            run.bus_failure = (run.state.t_s, why)
 
     def _settle_bus_failure(self, final: bool) -> None:
         """Record a pending bus failure as what the controller says happened, or, at the end,
@@ -483,8 +531,10 @@ class ClosedLoop:
                 run.last_rejection = "an error frame"
             elif msg.arbitration_id in self._own_ids and not msg.is_extended_id:
                 if self._own_echo(msg):
-                    # udp_multicast loops a node's own frames back to it: not a bad frame.
+                    # udp_multicast loops a node's own frames back to it: not a bad frame,
+                    # and not logged again (it was logged when sent).
                     run.own_frames_seen += 1
+                    return None
                 else:
                     # Another sender on the bench's ID: its frame reaches the controller too.
                     run.pairing.foreign(self._own_ids[msg.arbitration_id])
@@ -523,9 +573,15 @@ class ClosedLoop:
         return frame.echo_counter
 
     def _log(self, msg: can.Message, t_s: float) -> None:
-        if self.on_frame is not None:
-            msg.timestamp = t_s
-            self.on_frame(msg)
+        """Log a received frame as received (``is_rx``) on the log's one channel. The echo of a
+        frame the bench sent never comes here (:meth:`_handle`): it was logged when sent, and a
+        bus log holds each frame once."""
+        if self.on_frame is None:
+            return
+        msg.timestamp = t_s
+        msg.is_rx = True
+        msg.channel = LOG_CHANNEL
+        self.on_frame(msg)
 
     def _await_reply(self, counter: int) -> None:
         """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""
