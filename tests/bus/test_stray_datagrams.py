@@ -98,8 +98,9 @@ def test_a_real_time_run_counts_stray_datagrams_and_is_judged_as_normal(netns, t
     assert checks["controller.failures"]["outcome"] == "pass"
     # A loaded machine may make the bench itself late (inconclusive); never a fail.
     assert report["verdict"] in ("pass", "inconclusive"), said
-    if report["verdict"] == "inconclusive":
-        assert checks["timing.bench_schedule_error_p99_us"]["outcome"] == "inconclusive", said
+    # Inconclusive only for the bench's own lateness: that check is the one that may fail.
+    failed = {name for name, c in checks.items() if c["outcome"] == "fail"}
+    assert failed <= {"timing.bench_schedule_error_p99_us"}, (failed, said)
 
 
 def test_hil_watch_counts_stray_datagrams_and_keeps_receiving(netns, tmp_path):
