@@ -1,4 +1,5 @@
-"""A real terminal for the dashboard tests: tmux on a private socket, and a private netns."""
+"""A real terminal for the dashboard tests: tmux on a private socket (the private netns is
+tests/conftest.py's)."""
 
 from __future__ import annotations
 
@@ -77,23 +78,3 @@ def tmux() -> Iterator[Tmux]:
         yield session
     finally:
         session.kill()
-
-
-@pytest.fixture
-def netns() -> Iterator[str]:
-    """A network namespace holding nothing but loopback, with the multicast route on it."""
-    if os.geteuid() != 0 or shutil.which("ip") is None:
-        pytest.skip("needs root and iproute2 to make a private network namespace")
-    name = f"hil-dash-{uuid.uuid4().hex[:8]}"
-    try:
-        subprocess.run(["ip", "netns", "add", name], check=True, capture_output=True, timeout=10)
-    except subprocess.CalledProcessError as error:
-        pytest.skip(f"cannot create a network namespace: {error.stderr.decode().strip()}")
-    try:
-        for args in (["link", "set", "lo", "up"], ["link", "set", "lo", "multicast", "on"],
-                     ["route", "add", "224.0.0.0/4", "dev", "lo"]):
-            subprocess.run(["ip", "-n", name, *args], check=True, capture_output=True,
-                           timeout=10)
-        yield name
-    finally:
-        subprocess.run(["ip", "netns", "delete", name], capture_output=True, timeout=10)

@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
-import uuid
 
 import can
 import pytest
@@ -90,30 +88,6 @@ def test_ctrl_c_keeps_everything_recorded(tmp_path):
     frames = list(can.LogReader(str(out / "bus.blf")))
     assert sum(m.arbitration_id == 0x100 for m in frames) >= len(rows)
     assert "Traceback" not in stderr
-
-
-NETNS_REASON = "needs root and iproute2 to make a private network namespace"
-
-
-@pytest.fixture
-def netns():
-    if os.geteuid() != 0 or shutil.which("ip") is None:
-        pytest.skip(NETNS_REASON)
-    name = f"hil-{uuid.uuid4().hex[:8]}"
-    setup = [
-        ["ip", "netns", "add", name],
-        ["ip", "-n", name, "link", "set", "lo", "up"],
-        ["ip", "-n", name, "link", "set", "lo", "multicast", "on"],
-        ["ip", "-n", name, "route", "add", "224.0.0.0/4", "dev", "lo"],
-    ]
-    try:
-        for cmd in setup:
-            subprocess.run(cmd, check=True, capture_output=True, timeout=10)
-    except subprocess.CalledProcessError as error:
-        subprocess.run(["ip", "netns", "delete", name], capture_output=True)
-        pytest.skip(f"{NETNS_REASON}: {error.stderr.decode().strip()}")
-    yield name
-    subprocess.run(["ip", "netns", "delete", name], capture_output=True, timeout=10)
 
 
 @pytest.mark.netns

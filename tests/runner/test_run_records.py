@@ -21,7 +21,6 @@ from pathlib import Path
 
 import can
 import pytest
-from test_cross_process import netns  # noqa: F401  (the private network namespace fixture)
 
 from hil.checks import Verdict
 from hil.cli import main
@@ -252,7 +251,7 @@ def test_the_stub_dies_with_a_sigkilled_bench_on_slcan_pty(tmp_path):
 
 
 @pytest.mark.netns
-def test_the_stub_dies_with_a_sigkilled_bench_on_udp_multicast(tmp_path, netns):  # noqa: F811
+def test_the_stub_dies_with_a_sigkilled_bench_on_udp_multicast(tmp_path, netns):
     _stub_dies_with_bench(tmp_path / "run", "udp_multicast:239.74.163.2",
                           prefix=("ip", "netns", "exec", netns))
 

@@ -7,57 +7,16 @@ the namespace is deleted afterwards, whatever happened.
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import os
-import shutil
 import subprocess
 import sys
 import textwrap
-import uuid
 
 import pytest
 
-pytestmark = pytest.mark.netns
+pytestmark = pytest.mark.netns  # the `netns` fixture: tests/conftest.py
 
 GROUP = "239.74.163.2"
-
-
-def _why_not() -> str | None:
-    if os.geteuid() != 0:
-        return "creating a network namespace needs root"
-    if shutil.which("ip") is None:
-        return "no `ip` command (iproute2) to create a network namespace"
-    if importlib.util.find_spec("msgpack") is None:
-        return "python-can's udp_multicast needs msgpack: pip install 'python-can[multicast]'"
-    return None
-
-
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=30)
-
-
-@pytest.fixture
-def netns():
-    reason = _why_not()
-    if reason:
-        pytest.skip(reason)
-    name = f"hil-test-{uuid.uuid4().hex[:8]}"
-    try:
-        _ip("netns", "add", name)
-    except subprocess.CalledProcessError as error:
-        pytest.skip(f"cannot create a network namespace here: {error.stderr.decode().strip()}")
-    try:
-        _ip("-n", name, "link", "set", "lo", "up")
-        _ip("-n", name, "link", "set", "lo", "multicast", "on")
-        _ip("-n", name, "route", "add", "224.0.0.0/4", "dev", "lo")
-        links = subprocess.run(
-            ["ip", "-n", name, "-o", "link"], capture_output=True, text=True, check=True
-        ).stdout
-        assert [line.split(":")[1].strip() for line in links.splitlines()] == ["lo"]
-        yield name
-    finally:
-        subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
 
 
 DRIVER = textwrap.dedent(
