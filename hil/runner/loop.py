@@ -310,7 +310,6 @@ class ClosedLoop:
                 if not opts.fast:
                     sleep_until(deadline, spin_s=self._spin_s)
                 sent_wall = self._send_message(frame, t)
-                self._remember(frame)
                 fill, vent = run.valves
                 # The row as it reads if no reply comes; the reply fills in its own fields.
                 row = TraceRow(
@@ -398,17 +397,12 @@ class ClosedLoop:
     # -- bus -----------------------------------------------------------------------------------
 
     def _send(self, frame, t_s: float) -> float:
-        msg = self.codec.encode(frame)
-        wall = self._send_message(msg, t_s)
-        self._remember(msg)
-        return wall
+        return self._send_message(self.codec.encode(frame), t_s)
 
     def _remember(self, msg: can.Message) -> None:
-        """``msg`` was sent: its echo, if the bus loops it back, is the bench's own frame. On a
-        bus that does not loop frames back nothing is kept: any frame on the bench's IDs is then
-        another sender's."""
-        if not self._hears_itself:
-            return
+        """``msg`` left: its echo is the bench's own frame. Called only on a bus that loops
+        frames back; elsewhere nothing is kept, and any frame on the bench's IDs is another
+        sender's."""
         run = self._run
         key = (msg.arbitration_id, bytes(msg.data))
         sent = run.sent_frames
@@ -449,6 +443,8 @@ class ClosedLoop:
         if run.send_errors.streak:
             run.send_errors.ok()
         run.sent += 1
+        if self._hears_itself:  # only a frame that left can come back as its echo
+            self._remember(msg)
         if self.on_frame is not None:
             # After the send: the channel is the log's, not a routing request to the bus.
             msg.channel = LOG_CHANNEL
