@@ -28,6 +28,7 @@ from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_
 from hil.bus.open import parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
+from hil.faults.schedule import FaultSchedule
 from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
@@ -74,6 +75,7 @@ class RunOptions:
         limits: check name → bound, over the scenario's and the defaults.
         plant: a plant profile name or path over the scenario's.
         kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
+        faults: timed faults over the scenario's own (:mod:`hil.faults`).
     """
 
     scenario: str | Path | Scenario = "paper-step"
@@ -91,6 +93,7 @@ class RunOptions:
     plant: str | None = None
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
     kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
+    faults: FaultSchedule = field(default_factory=FaultSchedule)
 
 
 @dataclass

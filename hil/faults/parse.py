@@ -1,0 +1,122 @@
+"""Fault specifications from users, into validated :class:`FaultWindow` s.
+
+Three ways in, one validation: a scenario's ``[[faults]]`` tables, the command line's
+``KIND@START[+DURATION][:key=value,...]`` and the pytest plugin's strings. Every mistake is a
+:class:`~hil.errors.ConfigError` naming where it came from and what is allowed, found before a
+bus opens.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from hil.errors import ConfigError
+from hil.faults.catalogue import FaultKind, catalogue
+from hil.faults.schedule import FaultSchedule, FaultWindow
+
+_SPEC = re.compile(r"^(?P<kind>[a-z_]+\.[a-z_]+)@(?P<start>[^+:]+)(?:\+(?P<dur>[^:]+))?"
+                   r"(?::(?P<params>.*))?$")
+_TABLE_KEYS = ("kind", "at_s", "duration_s")
+
+
+def _kind(name: str, where: str | None) -> FaultKind:
+    kinds = catalogue()
+    if name not in kinds:
+        close = difflib.get_close_matches(name, kinds, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise ConfigError(f"unknown fault kind {name!r}{hint} (`hil faults` lists all "
+                          f"{len(kinds)})", source=where, field="kind")
+    return kinds[name]
+
+
+def _number(text: Any, what: str, where: str | None) -> float:
+    if isinstance(text, bool):
+        raise ConfigError(f"expected a number, got {text!r}", source=where, field=what)
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise ConfigError(f"expected a number, got {text!r}", source=where, field=what) from None
+    if not math.isfinite(value):
+        raise ConfigError(f"expected a finite number, got {text!r}", source=where, field=what)
+    return value
+
+
+def make_window(kind_name: str, start_s: Any, duration_s: Any, params: Mapping[str, Any],
+                where: str | None = None) -> FaultWindow:
+    """One validated window; ``params`` by name, the kind's defaults filled in."""
+    kind = _kind(kind_name, where)
+    start = _number(start_s, "at_s", where)
+    if start < 0:
+        raise ConfigError(f"expected at_s >= 0, got {start:g}", source=where, field="at_s")
+    end = None
+    if duration_s is not None:
+        duration = _number(duration_s, "duration_s", where)
+        if duration <= 0:
+            raise ConfigError(f"expected duration_s > 0, got {duration:g}", source=where,
+                              field="duration_s")
+        end = start + duration
+    values = kind.defaults()
+    for key, raw in params.items():
+        param = kind.param(key)
+        if param is None:
+            takes = ", ".join(p.name for p in kind.params) or "no parameters"
+            raise ConfigError(f"{kind.name} does not take {key!r}; it takes {takes}",
+                              source=where, field=key)
+        value = _number(raw, key, where)
+        why = param.check(value)
+        if why:
+            raise ConfigError(why, source=where, field=key)
+        values[key] = value
+    return FaultWindow(kind.name, start, end, values)
+
+
+def parse_fault(text: str, where: str | None = None) -> FaultWindow:
+    """``KIND@START[+DURATION][:key=value,...]``, e.g. ``sensor.offset@60+30:offset_lbf=8``."""
+    where = where or f"--fault {text}"
+    match = _SPEC.match(text.strip())
+    if not match:
+        raise ConfigError("expected KIND@START[+DURATION][:key=value,...], e.g. "
+                          "bus.silence@100+3 or sensor.offset@60+30:offset_lbf=8", source=where)
+    params: dict[str, str] = {}
+    if match["params"]:
+        for item in match["params"].split(","):
+            key, sep, value = item.partition("=")
+            if not sep or not key.strip():
+                raise ConfigError(f"expected key=value, got {item!r}", source=where)
+            params[key.strip()] = value.strip()
+    return make_window(match["kind"], match["start"], match["dur"], params, where)
+
+
+def faults_from_tables(tables: Any, source: str | None = None) -> tuple[FaultWindow, ...]:
+    """A scenario's ``[[faults]]`` array of tables."""
+    if not isinstance(tables, list):
+        raise ConfigError("expected an array of tables ([[faults]])", source=source,
+                          field="faults")
+    windows = []
+    for i, table in enumerate(tables):
+        where = f"{source}: faults[{i}]" if source else f"faults[{i}]"
+        if not isinstance(table, dict):
+            raise ConfigError(f"expected a table, got {table!r}", source=where)
+        if "kind" not in table or "at_s" not in table:
+            raise ConfigError("a fault needs kind and at_s", source=where)
+        params = {k: v for k, v in table.items() if k not in _TABLE_KEYS}
+        windows.append(make_window(str(table["kind"]), table["at_s"],
+                                   table.get("duration_s"), params, where))
+    return tuple(windows)
+
+
+def check_fits(schedule: FaultSchedule | Iterable[FaultWindow], duration_s: float,
+               *, fast: bool = True) -> None:
+    """Refuse a window that begins after the run ends, or a real-time-only kind in a fast run."""
+    for window in schedule:
+        if window.start_s >= duration_s:
+            raise ConfigError(f"starts at {window.start_s:g} s, but the run lasts "
+                              f"{duration_s:g} s", source=f"fault {window.spec()}",
+                              field="at_s")
+        if fast and catalogue()[window.kind].realtime_only:
+            raise ConfigError("can only be played in real time (drop --fast)",
+                              source=f"fault {window.spec()}")
