@@ -1,0 +1,1 @@
+"""Studies over many runs: confidence bounds on pass rates and the ``hil tune`` search."""
