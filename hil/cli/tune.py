@@ -1,0 +1,229 @@
+"""``hil tune``: the smallest deadband whose pass rate holds a target with a given confidence.
+
+Exit codes: 0 an answer was found, 1 no band in the range qualifies, 2 the search could not
+tell (budget spent, or the widest band undecided), 3 bad options, 130 Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from hil.cli.argtypes import (
+    MAX_DEADBAND_LBF,
+    MIN_DEADBAND_LBF,
+    bounded_int,
+    deadband_lbf,
+    duration_s,
+    seed,
+)
+from hil.errors import ConfigError
+
+#: Defaults: the paper's plant and scenario over the paper's range of bands; about 2 500 case
+#: runs fit in ten minutes on two cores (``docs/tune.md``), the budget leaves room for a loaded
+#: machine.
+DEFAULT_DEADBANDS = "0.5..8"
+DEFAULT_CASES = 200
+DEFAULT_BUDGET = 1000
+
+
+def deadband_range(text: str) -> tuple[str, Any]:
+    """argparse type: ``LO..HI`` (a log-spaced grid) or ``A,B,C`` (those bands), in lbf."""
+    text = text.strip()
+    if ".." in text:
+        low_text, _, high_text = text.partition("..")
+        try:
+            low, high = deadband_lbf(low_text), deadband_lbf(high_text)
+        except argparse.ArgumentTypeError as error:
+            raise argparse.ArgumentTypeError(f"in {text!r}: {error}") from None
+        if low > high:
+            raise argparse.ArgumentTypeError(f"expected LO..HI with LO <= HI, got {text!r}")
+        return ("range", (low, high))
+    try:
+        bands = [deadband_lbf(part) for part in text.split(",") if part.strip()]
+    except argparse.ArgumentTypeError as error:
+        raise argparse.ArgumentTypeError(f"in {text!r}: {error}") from None
+    if not bands:
+        raise argparse.ArgumentTypeError(
+            f"expected LO..HI or a comma-separated list of deadbands in lbf, got {text!r}")
+    return ("list", sorted(set(bands)))
+
+
+def fraction(text: str) -> float:
+    """argparse type: a number strictly between 0 and 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(
+            f"expected a number strictly between 0 and 1, got {text}")
+    return value
+
+
+fraction.__name__ = "fraction"
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    from hil.study.confidence import METHODS
+
+    parser = subparsers.add_parser(
+        "tune", help="the smallest deadband that holds a pass rate, with confidence")
+    parser.add_argument("--controller", required=True, choices=("ma", "kf"),
+                        help="the stub controller to tune")
+    parser.add_argument("--deadbands", type=deadband_range, default=DEFAULT_DEADBANDS,
+                        metavar="LO..HI|A,B,..",
+                        help=f"bands to search, lbf: a range (log-spaced, see --per-octave) or "
+                        f"a list, each {MIN_DEADBAND_LBF:g} to {MAX_DEADBAND_LBF:g} "
+                        f"(default {DEFAULT_DEADBANDS})")
+    parser.add_argument("--per-octave", type=bounded_int(1, 64), default=4,
+                        help="grid points per doubling of the band in a range (default 4)")
+    parser.add_argument("--cases", type=bounded_int(1, 100_000), default=DEFAULT_CASES,
+                        help=f"most cases at one deadband (default {DEFAULT_CASES})")
+    parser.add_argument("--budget", type=bounded_int(1, 10_000_000), default=DEFAULT_BUDGET,
+                        help=f"most cases in all (default {DEFAULT_BUDGET})")
+    parser.add_argument("--batch", type=bounded_int(1, 100_000), default=10,
+                        help="first batch of cases at a band; later ones grow (default 10)")
+    parser.add_argument("--pass-rate", type=fraction, default=0.95,
+                        help="the pass rate a band must hold (default 0.95)")
+    parser.add_argument("--confidence", type=fraction, default=0.95,
+                        help="one-sided confidence that it holds it (default 0.95)")
+    parser.add_argument("--method", choices=METHODS, default=METHODS[0],
+                        help="binomial bound (default clopper-pearson, exact)")
+    parser.add_argument("--seed", type=seed, default=0,
+                        help="root seed; case i's seed is its i-th SeedSequence child "
+                        "(default 0)")
+    parser.add_argument("--scenario", default="paper-step")
+    parser.add_argument("--duration", type=duration_s, metavar="S")
+    parser.add_argument("--workers", type=bounded_int(1, 256),
+                        help="worker processes, 1 to 256 (default: one per core)")
+    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the result as JSON")
+    parser.add_argument("--html", type=Path, metavar="FILE",
+                        help="also write an HTML report: the curve, typical and worst runs, "
+                        "failed cases (needs matplotlib)")
+    parser.set_defaults(func=_run)
+
+
+def grid_of(spec: tuple[str, Any], per_octave: int) -> list[float]:
+    """The deadbands a ``--deadbands`` value names."""
+    from hil.study.tune import log_grid
+
+    kind, value = spec
+    return log_grid(*value, per_octave=per_octave) if kind == "range" else list(value)
+
+
+def _pct(value: float) -> str:
+    return f"{100 * value:.1f} %"
+
+
+def render_curve(summary: dict[str, Any]) -> Table:
+    """The pass-rate curve: one row per band measured, narrowest first."""
+    conf = summary["confidence"]
+    table = Table("band lbf", "cases", "passed", "pass rate", f"{conf:.0%} interval",
+                  "lower bound", "status", "fails most",
+                  title=f"pass rate per deadband, {summary['controller'].upper()} on "
+                  f"{summary['scenario']}", pad_edge=False)
+    colour = {"qualifies": "green", "fails": "red", "undecided": "yellow"}
+    answer = summary["smallest_stable_deadband_lbf"]
+    for row in summary["curve"]:
+        low, high = row["interval"]
+        worst = ", ".join(f"{c['check']} {c['cases']}" for c in row["failing_checks"][:2])
+        mark = " ◀" if row["deadband_lbf"] == answer else ""
+        table.add_row(
+            f"±{row['deadband_lbf']:g}{mark}", str(row["cases"]), str(row["passed"]),
+            _pct(row["pass_rate"]), f"{_pct(low)} – {_pct(high)}", _pct(row["lower_bound"]),
+            f"[{colour.get(row['status'], 'white')}]{row['status']}[/]", worst or "-")
+    return table
+
+
+def failing_below(summary: dict[str, Any], top: int = 4) -> list[str]:
+    """Per band below the answer (every band when there is none): the checks failing most."""
+    answer = summary["smallest_stable_deadband_lbf"]
+    lines = []
+    for row in summary["curve"]:
+        if answer is not None and row["deadband_lbf"] >= answer:
+            continue
+        failed = row["cases"] - row["passed"]
+        checks = ", ".join(f"{c['check']} in {c['cases']}" for c in row["failing_checks"][:top])
+        lines.append(f"  ±{row['deadband_lbf']:g} lbf: {failed}/{row['cases']} cases failed"
+                     + (f": {checks}" if checks else ""))
+    return lines
+
+
+def _run(args: argparse.Namespace) -> int:
+    from hil.files import writable_file
+    from hil.study.tune import Settings, search
+    from hil.study.tune_cases import LocalCases
+
+    if args.json:
+        writable_file(args.json, "--json")
+    if args.html:
+        from hil.report.plots import have_matplotlib
+
+        writable_file(args.html, "--html")
+        if not have_matplotlib():
+            raise ConfigError("the HTML report needs matplotlib: pip install 'vbs-hil[plot]'",
+                              field="--html")
+    if args.budget < 1 or args.cases < 1:
+        raise ConfigError("expected at least one case", field="--cases/--budget")
+    grid = grid_of(args.deadbands, args.per_octave)
+    settings = Settings(pass_rate=args.pass_rate, confidence=args.confidence,
+                        max_cases_per_deadband=args.cases, budget=args.budget,
+                        batch=args.batch, method=args.method)
+    console = Console(highlight=False)
+    if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
+        console = Console(width=120, highlight=False)
+    runner = LocalCases(args.controller, scenario=args.scenario, root_seed=args.seed,
+                        workers=args.workers, duration_s=args.duration)
+    runner.check(grid)
+    console.print(
+        f"hil tune: {args.controller.upper()} on {args.scenario}, {len(grid)} bands "
+        f"±{grid[0]:g}..±{grid[-1]:g} lbf; target pass rate {args.pass_rate:g} at "
+        f"{args.confidence:.0%} confidence ({args.method}); at most {args.cases} cases a band, "
+        f"{args.budget} in all; root seed {args.seed}")
+    start = time.perf_counter()
+
+    def progress(point, state: str, used: int) -> None:
+        console.print(f"  ±{point.deadband_lbf:g} lbf: {point.passed}/{point.cases} passed, "
+                      f"{state} ({used} cases, {time.perf_counter() - start:.0f} s)")
+
+    with runner:
+        result = search(runner, grid, settings, on_batch=progress)
+        wall = time.perf_counter() - start
+        summary = {"controller": args.controller, "scenario": args.scenario,
+                   "root_seed": args.seed, "duration_s": args.duration,
+                   **result.to_dict(), "wall_s": wall}
+        answer = result.answer_lbf
+        console.print()
+        if answer is None:
+            console.print(f"smallest stable deadband: [red]none in ±{grid[0]:g}..±{grid[-1]:g} "
+                          "lbf[/]")
+        else:
+            console.print(f"smallest stable deadband: [green]±{answer:g} lbf[/]"
+                          + ("" if result.decided else " [yellow](not settled)[/]"))
+        console.print(f"  {result.reason}")
+        console.print(f"  {result.cases_used} cases in {wall:.0f} s; {result.assumption}")
+        console.print(render_curve(summary))
+        below = failing_below(summary)
+        if below:
+            console.print("failing checks below the answer:" if answer is not None
+                          else "failing checks:")
+            for line in below:
+                console.print(line)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+            console.print(f"written: {args.json}")
+        if args.html:
+            from hil.report.tune import write_tune_report
+
+            console.print(f"report: {write_tune_report(summary, args.html, runner=runner)}")
+    if answer is not None:
+        return 0
+    return 1 if result.decided else 2
