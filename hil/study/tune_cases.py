@@ -22,6 +22,7 @@ for the report's time-series views); :func:`hil.report.tune.write_tune_report` u
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import shlex
@@ -47,10 +48,21 @@ def case_seed(root_seed: int, index: int) -> int:
     return int(child.generate_state(1, np.uint64)[0])
 
 
+def _die_with_parent() -> None:
+    """Linux: end this worker when the tune process dies, even by SIGKILL (a pool's workers
+    otherwise wait on their queue for ever, and a killed search would leave them running)."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+
+
 def _init_worker(counter: Any) -> None:
     # Ctrl-C is the parent's to handle: it cancels what has not started and waits for the
     # running cases (each well under a second), instead of every worker printing a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     from hil.runner.sweep import _pin_worker
 
     _pin_worker(counter)
