@@ -1,7 +1,8 @@
 """``hil tune``: the smallest deadband whose pass rate holds a target with a given confidence.
 
 Exit codes: 0 an answer was found, 1 no band in the range qualifies, 2 the search could not
-tell (budget spent, or the widest band undecided), 3 bad options, 130 Ctrl-C.
+tell (budget spent, or the widest band undecided), 3 bad options, 130 Ctrl-C (after printing
+and writing ``--json`` for what finished).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hil.cli import EXIT_ABORTED
 from hil.cli.argtypes import (
     MAX_DEADBAND_LBF,
     MIN_DEADBAND_LBF,
@@ -184,9 +186,10 @@ def _run(args: argparse.Namespace) -> int:
     runner.check(grid)
     console.print(
         f"hil tune: {args.controller.upper()} on {args.scenario}, {len(grid)} bands "
-        f"±{grid[0]:g}..±{grid[-1]:g} lbf; target pass rate {args.pass_rate:g} at "
-        f"{args.confidence:.0%} confidence ({args.method}); at most {args.cases} cases a band, "
-        f"{args.budget} in all; root seed {args.seed}")
+        f"±{grid[0]:g}..±{grid[-1]:g} lbf, root seed {args.seed}")
+    console.print(
+        f"  target: pass rate >= {args.pass_rate:g} with {args.confidence:.0%} confidence "
+        f"({args.method}); at most {args.cases} cases a band, {args.budget} in all")
     start = time.perf_counter()
 
     def progress(point, state: str, used: int) -> None:
@@ -220,10 +223,14 @@ def _run(args: argparse.Namespace) -> int:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
             console.print(f"written: {args.json}")
-        if args.html:
+        if args.html and result.interrupted:
+            console.print(f"{args.html} not written: interrupted (the report runs cases again)")
+        elif args.html:
             from hil.report.tune import write_tune_report
 
             console.print(f"report: {write_tune_report(summary, args.html, runner=runner)}")
+    if result.interrupted:
+        return EXIT_ABORTED
     if answer is not None:
         return 0
     return 1 if result.decided else 2

@@ -184,6 +184,8 @@ class TuneResult:
     points: list[Point]
     cases_used: int
     assumption: str = ASSUMPTION
+    #: Stopped by Ctrl-C: what finished is kept, the answer (if any) still holds its bound.
+    interrupted: bool = False
 
     def measured(self) -> list[Point]:
         return [p for p in self.points if p.cases]
@@ -227,6 +229,7 @@ class TuneResult:
             "max_cases_per_deadband": s.max_cases_per_deadband,
             "budget": s.budget,
             "cases_used": self.cases_used,
+            "interrupted": self.interrupted,
             "assumption": self.assumption,
             "grid_lbf": list(self.grid),
             "curve": self.curve(),
@@ -309,7 +312,10 @@ def search(
             continue
         start = points[i].cases
         indices = list(range(start, start + count))
-        outcomes = evaluate(points[i].deadband_lbf, indices)
+        try:
+            outcomes = evaluate(points[i].deadband_lbf, indices)
+        except KeyboardInterrupt:  # keep what finished; the batch that was running is lost
+            return _result(points, settings, used, low, high, interrupted=True)
         got = sorted(o.index for o in outcomes)
         if got != indices or any(o.deadband_lbf != points[i].deadband_lbf for o in outcomes):
             raise ValueError(f"evaluate({points[i].deadband_lbf:g}, {start}..{start + count - 1}"
@@ -323,7 +329,7 @@ def search(
 
 
 def _result(points: list[Point], settings: Settings, used: int,
-            low: int, high: int) -> TuneResult:
+            low: int, high: int, *, interrupted: bool = False) -> TuneResult:
     grid = [p.deadband_lbf for p in points]
     answer = grid[high] if high < len(points) else None
     states = [status(p, settings) for p in points]
@@ -343,9 +349,15 @@ def _result(points: list[Point], settings: Settings, used: int,
                      f"is undecided after {below.cases} cases "
                      f"({below.passed}/{below.cases} passed): a band between may qualify "
                      "with more cases (--cases)"))
+    elif interrupted:
+        decided = False
+        reason = (f"interrupted after {used} cases"
+                  + (f"; ±{answer:g} lbf qualifies, narrower bands are not decided"
+                     if answer is not None else "; no band was shown to qualify yet"))
     else:
         decided = False
         reason = (f"the budget of {settings.budget} cases is spent"
                   + (f"; ±{answer:g} lbf qualifies, narrower bands are not decided"
                      if answer is not None else "; no band was shown to qualify"))
-    return TuneResult(answer, decided, reason, settings, grid, points, used)
+    return TuneResult(answer, decided, reason, settings, grid, points, used,
+                      interrupted=interrupted)

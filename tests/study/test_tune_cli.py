@@ -102,3 +102,30 @@ def test_the_controller_is_required_and_named(tmp_path):
     proc = hil("tune", "--controller", "external", cwd=tmp_path, timeout=60)
     assert proc.returncode == 3
     assert "invalid choice: 'external'" in proc.stderr
+
+
+def test_ctrl_c_keeps_what_finished_and_exits_130(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "tune.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil", "tune", "--controller", "kf", "--duration", "60",
+         "--workers", "2", "--json", str(out)], cwd=tmp_path, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        for line in proc.stdout:  # the header, then a line per batch
+            if "passed" in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert time.monotonic() - sent < 30  # a batch of ten one-minute runs, not the budget
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert "interrupted after" in stdout
+    summary = json.loads(out.read_text())
+    assert summary["interrupted"] is True and summary["decided"] is False
+    assert summary["cases_used"] >= 10
