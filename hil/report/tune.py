@@ -37,7 +37,8 @@ class RecordSource(Protocol):
 
 def curve_plot(summaries: Sequence[dict[str, Any]], *, title: str = "") -> bytes:
     """Pass rate against deadband (log scale) per controller: each band's rate with its
-    two-sided interval as a bar and a shaded band, the target as a line, the answer marked."""
+    two-sided interval as a bar and a shaded band, the one-sided lower bound that decides it
+    (a band qualifies when that bound reaches the target, drawn as a line), the answer marked."""
     if not have_matplotlib():
         raise PlotUnavailableError("plots need matplotlib: pip install 'vbs-hil[plot]'")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -55,11 +56,15 @@ def curve_plot(summaries: Sequence[dict[str, Any]], *, title: str = "") -> bytes
         rate = np.array([r["pass_rate"] for r in rows])
         low = np.array([r["interval"][0] for r in rows])
         high = np.array([r["interval"][1] for r in rows])
+        level = f"{summary['confidence']:.0%}"
         ax.fill_between(x, low, high, color=colour, alpha=0.15, lw=0,
-                        label=f"{controller.upper()} {summary['confidence']:.0%} interval")
+                        label=f"{controller.upper()} two-sided {level} interval")
         ax.plot(x, rate, color=colour, lw=1.0, alpha=0.7)
         ax.errorbar(x, rate, yerr=[rate - low, high - rate], fmt="none", ecolor=colour,
                     capsize=3, lw=1.0)
+        bound = np.array([r["lower_bound"] for r in rows])
+        ax.plot(x, bound, "^", color=colour, ms=5, alpha=0.8,
+                label=f"{controller.upper()} one-sided lower bound (decides)")
         for status, marker in MARKERS.items():
             mine = [j for j, r in enumerate(rows) if r["status"] == status]
             if mine:
@@ -68,7 +73,7 @@ def curve_plot(summaries: Sequence[dict[str, Any]], *, title: str = "") -> bytes
                         label=f"{controller.upper()} {status}")
         for r in rows:
             ax.annotate(f"n={r['cases']}", (r["deadband_lbf"], r["interval"][0]),
-                        xytext=(0, -12), textcoords="offset points", ha="center",
+                        xytext=(0, -14), textcoords="offset points", ha="center",
                         fontsize=7, color=colour)
         answer = summary.get("smallest_stable_deadband_lbf")
         if answer is not None:
@@ -82,7 +87,9 @@ def curve_plot(summaries: Sequence[dict[str, Any]], *, title: str = "") -> bytes
     if bands:
         ax.set_xticks(bands, [f"{b:g}" for b in bands], rotation=45 if len(bands) > 10 else 0)
         ax.minorticks_off()
-    ax.set_ylim(-0.05, 1.08)
+    # Zoom in when every interval is high (a sign-off curve lives between 0.9 and 1).
+    lows = [r["interval"][0] for s in summaries for r in s["curve"]] + sorted(targets)
+    ax.set_ylim(-0.05 if min(lows, default=0.0) < 0.5 else min(lows) - 0.05, 1.03)
     ax.set_xlabel("deadband (± lbf, log scale)")
     ax.set_ylabel("pass rate")
     ax.grid(alpha=0.3)
