@@ -172,8 +172,6 @@ def _run(args: argparse.Namespace) -> int:
         if not have_matplotlib():
             raise ConfigError("the HTML report needs matplotlib: pip install 'vbs-hil[plot]'",
                               field="--html")
-    if args.budget < 1 or args.cases < 1:
-        raise ConfigError("expected at least one case", field="--cases/--budget")
     grid = grid_of(args.deadbands, args.per_octave)
     settings = Settings(pass_rate=args.pass_rate, confidence=args.confidence,
                         max_cases_per_deadband=args.cases, budget=args.budget,

@@ -44,6 +44,7 @@ from typing import Any
 
 from hil.study.confidence import (
     CLOPPER_PEARSON,
+    METHODS,
     cases_to_qualify,
     interval,
     lower_bound,
@@ -128,6 +129,8 @@ class Settings:
         for name in ("max_cases_per_deadband", "budget", "batch"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}: expected at least 1, got {getattr(self, name)}")
+        if self.method not in METHODS:
+            raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {self.method!r}")
 
 
 @dataclass

@@ -23,6 +23,7 @@ for the report's time-series views); :func:`hil.report.tune.write_tune_report` u
 from __future__ import annotations
 
 import contextlib
+import math
 import multiprocessing
 import os
 import shlex
@@ -74,6 +75,11 @@ def _record_of(case: Any) -> RunRecord:
     return run_bench(RunOptions(
         scenario=case.scenario, controller=case.controller, deadband_lbf=case.deadband_lbf,
         seed=case.seed, duration_s=case.duration_s, fast=True)).loop.record
+
+
+def _finite(value: Any) -> float | None:
+    # A figure that is not a number (a hold never settled) is null in JSON, never NaN.
+    return float(value) if value is not None and math.isfinite(value) else None
 
 
 class LocalCases:
@@ -161,7 +167,7 @@ class LocalCases:
             CaseOutcome(
                 deadband_lbf, index, seed, row["verdict"], tuple(row["failed"]),
                 parameters={},
-                figures={k: row[k] for k in ("openings", *KEY_CHECKS)},
+                figures={k: _finite(row[k]) for k in ("openings", *KEY_CHECKS)},
                 command=self.command(deadband_lbf, seed))
             for index, seed, row in zip(indices, seeds, rows, strict=True)]
 

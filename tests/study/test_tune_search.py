@@ -205,7 +205,8 @@ def test_an_evaluate_that_drops_cases_is_an_error():
 
 
 @pytest.mark.parametrize(("field", "value"), [("pass_rate", 1.0), ("confidence", 0.0),
-                                              ("budget", 0), ("batch", 0)])
+                                              ("budget", 0), ("batch", 0),
+                                              ("method", "agresti")])
 def test_bad_settings_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         Settings(**{field: value})
