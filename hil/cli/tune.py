@@ -84,26 +84,30 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         help=f"bands to search, lbf: a range (log-spaced, see --per-octave) or "
                         f"a list, each {MIN_DEADBAND_LBF:g} to {MAX_DEADBAND_LBF:g} "
                         f"(default {DEFAULT_DEADBANDS})")
-    parser.add_argument("--per-octave", type=bounded_int(1, 64), default=4,
+    parser.add_argument("--per-octave", type=bounded_int(1, 64), default=4, metavar="N",
                         help="grid points per doubling of the band in a range (default 4)")
     parser.add_argument("--cases", type=bounded_int(1, 100_000), default=DEFAULT_CASES,
+                        metavar="N",
                         help=f"most cases at one deadband (default {DEFAULT_CASES})")
     parser.add_argument("--budget", type=bounded_int(1, 10_000_000), default=DEFAULT_BUDGET,
+                        metavar="N",
                         help=f"most cases in all (default {DEFAULT_BUDGET})")
-    parser.add_argument("--batch", type=bounded_int(1, 100_000), default=10,
+    parser.add_argument("--batch", type=bounded_int(1, 100_000), default=10, metavar="N",
                         help="first batch of cases at a band; later ones grow (default 10)")
-    parser.add_argument("--pass-rate", type=fraction, default=0.95,
+    parser.add_argument("--pass-rate", type=fraction, default=0.95, metavar="P",
                         help="the pass rate a band must hold (default 0.95)")
-    parser.add_argument("--confidence", type=fraction, default=0.95,
+    parser.add_argument("--confidence", type=fraction, default=0.95, metavar="C",
                         help="one-sided confidence that it holds it (default 0.95)")
     parser.add_argument("--method", choices=METHODS, default=METHODS[0],
                         help="binomial bound (default clopper-pearson, exact)")
-    parser.add_argument("--seed", type=seed, default=0,
+    parser.add_argument("--seed", type=seed, default=0, metavar="N",
                         help="root seed; case i's seed is its i-th SeedSequence child "
                         "(default 0)")
-    parser.add_argument("--scenario", default="paper-step")
-    parser.add_argument("--duration", type=duration_s, metavar="S")
-    parser.add_argument("--workers", type=bounded_int(1, 256),
+    parser.add_argument("--scenario", default="paper-step",
+                        help="a scenario name or TOML file (default paper-step)")
+    parser.add_argument("--duration", type=duration_s, metavar="S",
+                        help="cut every run to S seconds of the scenario")
+    parser.add_argument("--workers", type=bounded_int(1, 256), metavar="N",
                         help="worker processes, 1 to 256 (default: one per core)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the result as JSON")
     parser.add_argument("--html", type=Path, metavar="FILE",
