@@ -173,6 +173,10 @@ def _failed_table(cases: Sequence[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
 def tune_report_html(summary: dict[str, Any], curve: bytes,
                      views: Sequence[tuple[str, str, bytes]], note: str = "") -> str:
     """The page: the answer, the curve and its table, the time-series views, failed cases."""
@@ -185,7 +189,7 @@ def tune_report_html(summary: dict[str, Any], curve: bytes,
     body = [f"<h1>{_e(title)}</h1>",
             f"<p>Smallest stable deadband: <span class=\"verdict {css}\">{_e(verdict)}</span>"
             + ("" if summary.get("decided") else " (not settled)") + "</p>",
-            f"<p>{_e(summary.get('reason', ''))}.</p>",
+            f"<p>{_e(_sentence(summary.get('reason', '')))}.</p>",
             f"<p>Target: pass rate at least {summary['target_pass_rate']:g} with "
             f"{summary['confidence']:.0%} one-sided confidence ({_e(summary['method'])}); at "
             f"most {summary['max_cases_per_deadband']} cases a band, {summary['budget']} in all; "
@@ -193,8 +197,8 @@ def tune_report_html(summary: dict[str, Any], curve: bytes,
             + (f" in {summary['wall_s']:.0f} s" if summary.get("wall_s") else "")
             + f"; root seed {_e(summary.get('root_seed'))}. A case passes only with verdict "
             "pass: inconclusive counts as not passing.</p>",
-            f"<p class=\"note\">{_e(summary.get('assumption', ''))}. Case <i>i</i> is the same "
-            "draw (seed, parameters) at every band.</p>",
+            f"<p class=\"note\">{_e(_sentence(summary.get('assumption', '')))}. Case <i>i</i> "
+            "is the same draw (seed, parameters) at every band.</p>",
             "<h2>pass-rate curve</h2>", _img(curve, "pass-rate curve"), _curve_table(summary)]
     if views or note:
         body.append("<h2>typical and worst case per deadband</h2>")
