@@ -162,6 +162,18 @@ def failing_below(summary: dict[str, Any], top: int = 4) -> list[str]:
     return lines
 
 
+def paper_smallest(controller: str) -> float | None:
+    """The narrowest band the paper saw the controller hold (``hil.runner.sweep.PAPER_HOLDS``)."""
+    from hil.runner.sweep import PAPER_HOLDS
+
+    held = [band for (c, band), holds in PAPER_HOLDS.items() if c == controller and holds]
+    return min(held, default=None)
+
+
+def _is_paper_run(args: argparse.Namespace) -> bool:
+    return args.scenario == "paper-step" and args.duration is None
+
+
 def _run(args: argparse.Namespace) -> int:
     from hil.files import writable_file
     from hil.study.tune import Settings, search
@@ -187,7 +199,8 @@ def _run(args: argparse.Namespace) -> int:
                         workers=args.workers, duration_s=args.duration)
     runner.check(grid)
     console.print(
-        f"hil tune: {args.controller.upper()} on {args.scenario}, {len(grid)} bands "
+        f"hil tune: {args.controller.upper()} on {args.scenario}, {len(grid)} band"
+        f"{'s' if len(grid) > 1 else ''} "
         f"±{grid[0]:g}..±{grid[-1]:g} lbf, root seed {args.seed}")
     console.print(
         f"  target: pass rate >= {args.pass_rate:g} with {args.confidence:.0%} confidence "
@@ -201,9 +214,11 @@ def _run(args: argparse.Namespace) -> int:
     with runner:
         result = search(runner, grid, settings, on_batch=progress)
         wall = time.perf_counter() - start
+        paper = paper_smallest(args.controller) if _is_paper_run(args) else None
         summary = {"controller": args.controller, "scenario": args.scenario,
                    "root_seed": args.seed, "duration_s": args.duration,
-                   **result.to_dict(), "wall_s": wall}
+                   **result.to_dict(), "paper_smallest_stable_deadband_lbf": paper,
+                   "wall_s": wall}
         answer = result.answer_lbf
         console.print()
         if answer is None:
@@ -213,6 +228,8 @@ def _run(args: argparse.Namespace) -> int:
             console.print(f"smallest stable deadband: [green]±{answer:g} lbf[/]"
                           + ("" if result.decided else " [yellow](not settled)[/]"))
         console.print(f"  {result.reason}")
+        if paper is not None:
+            console.print(f"  the paper's (one field run per band, section IV.B): ±{paper:g} lbf")
         console.print(f"  {result.cases_used} cases in {wall:.0f} s; {result.assumption}")
         console.print(render_curve(summary))
         below = failing_below(summary)

@@ -190,6 +190,9 @@ def tune_report_html(summary: dict[str, Any], curve: bytes,
             f"<p>Smallest stable deadband: <span class=\"verdict {css}\">{_e(verdict)}</span>"
             + ("" if summary.get("decided") else " (not settled)") + "</p>",
             f"<p>{_e(_sentence(summary.get('reason', '')))}.</p>",
+            (f"<p>The paper's smallest stable band for {controller} (one field run per band, "
+             f"section IV.B): ±{summary['paper_smallest_stable_deadband_lbf']:g} lbf.</p>"
+             if summary.get("paper_smallest_stable_deadband_lbf") is not None else ""),
             f"<p>Target: pass rate at least {summary['target_pass_rate']:g} with "
             f"{summary['confidence']:.0%} one-sided confidence ({_e(summary['method'])}); at "
             f"most {summary['max_cases_per_deadband']} cases a band, {summary['budget']} in all; "

@@ -37,6 +37,7 @@ def test_a_small_tune_prints_the_answer_the_curve_and_writes_json(tmp_path):
     summary = json.loads(out.read_text())
     assert summary["smallest_stable_deadband_lbf"] == 1.25
     assert summary["decided"] is True
+    assert summary["paper_smallest_stable_deadband_lbf"] is None  # a cut run is not the paper's
     assert summary["cases_used"] <= 40
     rows = {r["deadband_lbf"]: r for r in summary["curve"]}
     assert rows[1.25]["status"] == "qualifies" and rows[0.5]["status"] == "fails"
@@ -129,3 +130,9 @@ def test_ctrl_c_keeps_what_finished_and_exits_130(tmp_path):
     summary = json.loads(out.read_text())
     assert summary["interrupted"] is True and summary["decided"] is False
     assert summary["cases_used"] >= 10
+
+
+def test_the_papers_own_bands_are_the_ones_of_its_table():
+    from hil.cli.tune import paper_smallest
+
+    assert (paper_smallest("ma"), paper_smallest("kf")) == (5.0, 1.25)
