@@ -291,48 +291,50 @@ def search(
     if not bands:
         raise ValueError("expected at least one deadband to search")
     points = [Point(d) for d in bands]
-    used = 0
     capped: set[int] = set()
-
-    def state(i: int) -> str:
-        return status(points[i], settings)
-
-    while True:
-        qualifying = [i for i in range(len(points)) if state(i) == QUALIFIES]
-        high = min(qualifying, default=len(points))
-        not_shown = [i for i in range(high) if state(i) == FAILS or i in capped]
-        low = max(not_shown, default=-1)
-        if high == low + 1:
-            break
-        remaining = settings.budget - used
-        if remaining <= 0:
-            break
-        open_ = [i for i in range(low + 1, high) if state(i) == UNDECIDED and i not in capped]
-        i = open_[0] if open_ else (low + high) // 2
-        count = _next_batch(points[i], settings, remaining)
-        if count == 0:  # this band is at its limit, undecided: go on above it
-            capped.add(i)
-            continue
-        start = points[i].cases
-        indices = list(range(start, start + count))
-        try:
+    try:
+        while True:
+            low, high = _bracket(points, settings, capped)
+            used = sum(p.cases for p in points)
+            if high == low + 1 or used >= settings.budget:
+                return _result(points, settings, capped)
+            open_ = [i for i in range(low + 1, high)
+                     if status(points[i], settings) == UNDECIDED and i not in capped]
+            i = open_[0] if open_ else (low + high) // 2
+            count = _next_batch(points[i], settings, settings.budget - used)
+            if count == 0:  # this band is at its limit, undecided: go on above it
+                capped.add(i)
+                continue
+            start = points[i].cases
+            indices = list(range(start, start + count))
             outcomes = evaluate(points[i].deadband_lbf, indices)
-        except KeyboardInterrupt:  # keep what finished; the batch that was running is lost
-            return _result(points, settings, used, low, high, interrupted=True)
-        got = sorted(o.index for o in outcomes)
-        if got != indices or any(o.deadband_lbf != points[i].deadband_lbf for o in outcomes):
-            raise ValueError(f"evaluate({points[i].deadband_lbf:g}, {start}..{start + count - 1}"
-                             f") returned cases {got[:5]}...; expected one per index asked")
-        points[i].outcomes.extend(sorted(outcomes, key=lambda o: o.index))
-        used += count
-        if on_batch is not None:
-            on_batch(points[i], state(i), used)
+            got = sorted(o.index for o in outcomes)
+            if got != indices or any(o.deadband_lbf != points[i].deadband_lbf
+                                     for o in outcomes):
+                raise ValueError(
+                    f"evaluate({points[i].deadband_lbf:g}, {start}..{start + count - 1}) "
+                    f"returned cases {got[:5]}...; expected one per index asked")
+            points[i].outcomes = points[i].outcomes + sorted(outcomes, key=lambda o: o.index)
+            if on_batch is not None:
+                on_batch(points[i], status(points[i], settings), used + count)
+    except KeyboardInterrupt:
+        # Keep what finished (a batch is added whole or not at all); the running one is lost.
+        return _result(points, settings, capped, interrupted=True)
 
-    return _result(points, settings, used, low, high)
+
+def _bracket(points: list[Point], settings: Settings, capped: set[int]) -> tuple[int, int]:
+    """(highest band below the lowest qualifying one that failed or is undecided at its
+    limit, or -1; lowest qualifying band, or len(points))."""
+    states = [status(p, settings) for p in points]
+    high = next((i for i, st in enumerate(states) if st == QUALIFIES), len(points))
+    low = max((i for i in range(high) if states[i] == FAILS or i in capped), default=-1)
+    return low, high
 
 
-def _result(points: list[Point], settings: Settings, used: int,
-            low: int, high: int, *, interrupted: bool = False) -> TuneResult:
+def _result(points: list[Point], settings: Settings, capped: set[int], *,
+            interrupted: bool = False) -> TuneResult:
+    low, high = _bracket(points, settings, capped)
+    used = sum(p.cases for p in points)
     grid = [p.deadband_lbf for p in points]
     answer = grid[high] if high < len(points) else None
     states = [status(p, settings) for p in points]

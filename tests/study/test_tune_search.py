@@ -210,3 +210,29 @@ def test_an_evaluate_that_drops_cases_is_an_error():
 def test_bad_settings_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         Settings(**{field: value})
+
+
+def test_ctrl_c_keeps_every_finished_batch_wherever_it_lands():
+    bench = Synthetic(step_at(1.19))
+    calls = []
+
+    def interrupted_on_third_call(deadband_lbf, indices):
+        calls.append(deadband_lbf)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return bench(deadband_lbf, indices)
+
+    result = search(interrupted_on_third_call, GRID)
+    assert result.interrupted and not result.decided
+    assert result.cases_used == bench.cases == sum(p.cases for p in result.points)
+    assert "interrupted after" in result.reason
+
+    # Between batches (here in the progress callback): the batch that just finished is kept.
+    def stop_after_second(point, state, used):
+        if used >= 20:
+            raise KeyboardInterrupt
+
+    result = search(Synthetic(step_at(1.19)), GRID, on_batch=stop_after_second)
+    assert result.interrupted
+    assert result.cases_used == 20
+    assert result.to_dict()["interrupted"] is True
