@@ -27,9 +27,9 @@ from hil.cli.argtypes import (
 )
 from hil.errors import ConfigError
 
-#: Defaults: the paper's plant and scenario over the paper's range of bands; about 2 500 case
-#: runs fit in ten minutes on two cores (``docs/tune.md``), the budget leaves room for a loaded
-#: machine.
+#: Defaults: the paper's plant and scenario over the paper's range of bands. The budget at the
+#: slowest rate measured on two shared cores (2.5 cases a second, ``docs/tune.md``) is under
+#: seven minutes; the paper's searches stop well before it.
 DEFAULT_DEADBANDS = "0.5..8"
 DEFAULT_CASES = 200
 DEFAULT_BUDGET = 1000
