@@ -29,12 +29,13 @@ import numpy as np
 from hil.checks import Measurement, Outcome, RunRecord, Verdict, evaluate, verdict
 from hil.checks.builder import RecordBuilder
 from hil.errors import ConfigError
+from hil.faults.parse import faults_from_report
 from hil.files import read_text
 from hil.observer import BusObserver, needs_plant
 from hil.protocol import Codec, ControllerStatus, FrameError, ValveCmd, load_codec
 from hil.replay import log_messages
 from hil.runner.recorder import INCOMPLETE, REPORT_NAME, TRACE_NAME, file_digest
-from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
+from hil.trace import BOOL_COLUMNS, COLUMNS, LEGACY_COLUMNS, TRACE_COLUMNS, TraceRow
 
 #: Bus log suffixes python-can reads (``can.LogReader``), in the order a folder is searched.
 BUS_LOG_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4", ".db", ".csv")
@@ -132,17 +133,23 @@ def read_trace(path: str | Path) -> list[TraceRow]:
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
         header = next(reader, None)
-        if header is None or tuple(header) != COLUMNS:
-            raise ConfigError(f"not a bench trace: expected the columns {', '.join(COLUMNS)}; "
+        # A trace from before the fault columns has their defaults; the faults column is
+        # derived from the report's windows, never read.
+        names = tuple(header or ())
+        if names not in (TRACE_COLUMNS, LEGACY_COLUMNS):
+            raise ConfigError(f"not a bench trace: expected the columns "
+                              f"{', '.join(TRACE_COLUMNS)}; "
                               f"got {', '.join(header or ['nothing'])}", source=source)
+        width = len(names)
+        read = COLUMNS[:width] if width <= len(COLUMNS) else COLUMNS
         rows = []
         last_t = -math.inf
         for line, cells in enumerate(reader, start=2):
-            if len(cells) != len(COLUMNS):
-                raise ConfigError(f"line {line}: {len(cells)} cells, expected {len(COLUMNS)}",
+            if len(cells) != width:
+                raise ConfigError(f"line {line}: {len(cells)} cells, expected {width}",
                                   source=source)
-            row = TraceRow._make(_cell(c, kind, line, name, source)
-                                 for c, kind, name in zip(cells, _KINDS, COLUMNS, strict=True))
+            row = TraceRow(*(_cell(c, kind, line, name, source)
+                             for c, kind, name in zip(cells, _KINDS, read, strict=False)))
             t = row.t_s
             if not t > last_t:
                 raise ConfigError(
@@ -157,7 +164,8 @@ def read_trace(path: str | Path) -> list[TraceRow]:
 
 #: Per column: "bool" (0/1), "optional" (a number or empty), "number" (a finite number).
 _KINDS = tuple("bool" if name in BOOL_COLUMNS
-               else "optional" if name in ("estimate_lbf", "latency_s") else "number"
+               else "optional" if name in ("estimate_lbf", "latency_s", "fill_effective",
+                                           "vent_effective") else "number"
                for name in COLUMNS)
 #: A 7-day run at 10 Hz writes about 1 GB of trace; anything larger is not the bench's.
 MAX_TRACE_BYTES = 2 * 1024**3
@@ -417,6 +425,8 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         builder.controller_failures = [
             (float(f["t_s"]), str(f["how"]))
             for f in (report or {}).get("controller_failures", [])]
+        builder.faults = faults_from_report((report or {}).get("faults") or [],
+                                            str(report_path))
         duration_s = float(section["duration_s"])
     except (KeyError, TypeError, ValueError) as error:
         raise ConfigError(

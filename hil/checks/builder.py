@@ -44,6 +44,8 @@ class RecordBuilder:
         self.unsolicited_events: list[int] = []
         self.controller_failures: list[tuple[float, str]] = []
         self.final_cylinder_air_kg = initial_cylinder_air_kg
+        #: The run's fault windows (hil.faults.FaultWindow).
+        self.faults: tuple = ()
 
     def add_row(self, row: TraceRow) -> None:
         """One sample."""
@@ -102,4 +104,5 @@ class RecordBuilder:
             unsolicited_commands=None if self.unsolicited_commands is None
             else dict(self.unsolicited_commands),
             controller_failures=list(self.controller_failures),
+            faults=tuple(self.faults),
         )

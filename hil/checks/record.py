@@ -30,6 +30,11 @@ class RunRecord:
     ``unsolicited_commands`` (ValveCmds that answered no LoadCell, by kind; both None where not
     known: a record written before they were counted), ``controller_failures`` (``(t_s, how)``
     for a controller that died, hung or was cut off).
+
+    Faults (:mod:`hil.faults`): ``fill_effective``/``vent_effective`` (the valves' effective
+    openings for the commanded ``fill``/``vent``, as flow fractions; NaN where not known),
+    ``sensor_fault`` (the LoadCell frame's SensorFault bit), ``reading_invalid`` (a value the
+    load cell cannot produce), ``faults`` (the run's fault windows).
     """
 
     clock: str
@@ -61,8 +66,21 @@ class RunRecord:
     unsolicited_commands: dict[str, int] | None = field(default_factory=dict)
     valve_unsolicited: np.ndarray | None = None
     controller_failures: list[tuple[float, str]] = field(default_factory=list)
+    fill_effective: np.ndarray | None = None
+    vent_effective: np.ndarray | None = None
+    sensor_fault: np.ndarray | None = None
+    reading_invalid: np.ndarray | None = None
+    #: The run's fault windows (:class:`hil.faults.FaultWindow`), empty for a healthy run.
+    faults: tuple = ()
 
     def __post_init__(self) -> None:
+        n = self.t_s.size
+        for name in ("fill_effective", "vent_effective"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.full(n, np.nan))
+        for name in ("sensor_fault", "reading_invalid"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros(n, dtype=bool))
         if self.valve_unsolicited is None:
             self.valve_unsolicited = np.zeros(self.valve_t_s.size, dtype=bool)
 

@@ -80,7 +80,9 @@ def resolvable_error_lbf(record: RunRecord) -> float:
     sensor, or a run of fewer than two windows (too little to tell, so no allowance).
     """
     error = record.force_measured_lbf - record.force_true_lbf
-    error = error[np.isfinite(error)]
+    # A faulty sensor's error is the fault, not what the load cell resolves: counting it would
+    # widen the settling band by the fault and pass what should fail.
+    error = error[np.isfinite(error) & ~sensor_faulted(record)]
     window = max(1, round(RESOLUTION_WINDOW_S / record.sample_period_s))
     if error.size < 2 * window:
         return 0.0
@@ -91,6 +93,16 @@ def resolvable_error_lbf(record: RunRecord) -> float:
     for k in range(1, lags + 1):
         long_run += 2.0 * (1.0 - k / (lags + 1)) * float(error[k:] @ error[:-k]) / n
     return RESOLUTION_COVERAGE * math.sqrt(max(long_run, 0.0) / window)
+
+
+def sensor_faulted(record: RunRecord) -> np.ndarray:
+    """Per sample: a ``sensor.*`` fault was active, or the frame said its reading was bad."""
+    mask = record.sensor_fault | record.reading_invalid
+    for window in record.faults:
+        if window.kind.startswith("sensor."):
+            end = np.inf if window.end_s is None else window.end_s
+            mask = mask | ((record.t_s >= window.start_s) & (record.t_s < end))
+    return mask
 
 
 def holds(record: RunRecord) -> list[Hold]:

@@ -120,3 +120,23 @@ def check_fits(schedule: FaultSchedule | Iterable[FaultWindow], duration_s: floa
         if fast and catalogue()[window.kind].realtime_only:
             raise ConfigError("can only be played in real time (drop --fast)",
                               source=f"fault {window.spec()}")
+
+
+def faults_from_report(items: Any, source: str | None = None) -> tuple[FaultWindow, ...]:
+    """``report.json``'s ``faults`` (:meth:`FaultWindow.as_dict` each) back into windows."""
+    if not isinstance(items, list):
+        raise ConfigError("expected a list of faults", source=source, field="faults")
+    windows = []
+    for i, item in enumerate(items):
+        where = f"{source}: faults[{i}]" if source else f"faults[{i}]"
+        if not isinstance(item, dict) or "kind" not in item or "start_s" not in item:
+            raise ConfigError("expected an object with kind, start_s, end_s and params",
+                              source=where)
+        start, end = item["start_s"], item.get("end_s")
+        duration = None if end is None else _number(end, "end_s", where) - _number(
+            start, "start_s", where)
+        params = item.get("params") or {}
+        if not isinstance(params, dict):
+            raise ConfigError("expected an object of parameters", source=where, field="params")
+        windows.append(make_window(str(item["kind"]), start, duration, params, where))
+    return tuple(windows)

@@ -159,8 +159,16 @@ class PlantModel:
 
     # -- integration ---------------------------------------------------------------------------
 
-    def step(self, state: PlantState, fill: bool, vent: bool, dt_s: float) -> PlantState:
-        """Advance ``state`` by ``dt_s`` with the fill and vent valves held as given."""
+    def effective_valves(self, t_s: float, fill: bool, vent: bool) -> tuple[float, float]:
+        """The valves' effective openings at ``t_s`` for the commanded ``fill`` and ``vent``
+        (flow as a fraction of a healthy open valve's): a healthy plant does what it is told.
+        :class:`hil.faults.plant.FaultyPlant` answers otherwise."""
+        return (1.0 if fill else 0.0), (1.0 if vent else 0.0)
+
+    def step(self, state: PlantState, fill: float, vent: float, dt_s: float) -> PlantState:
+        """Advance ``state`` by ``dt_s`` with the fill and vent valves held as given: True or
+        1 is a healthy open valve, a fraction a valve that passes that part of its flow (a
+        leak, a failed regulator; :mod:`hil.faults.plant`)."""
         if dt_s <= 0.0:
             return state
         t0, t1 = state.t_s, state.t_s + dt_s
@@ -182,8 +190,8 @@ class PlantModel:
     def _advance(
         self,
         state: PlantState,
-        fill: bool,
-        vent: bool,
+        fill: float,
+        vent: float,
         dt_s: float,
         pressure_pa: float,
         *,
@@ -191,7 +199,10 @@ class PlantModel:
     ) -> PlantState | None:
         filled = 0.0
         if fill:
-            filled_or_none = self._fill_mass(state.cylinder_air_kg, dt_s, pressure_pa, exact_only)
+            # A valve passing a fraction of its flow moves in dt what an open one moves in
+            # fraction·dt: exact for every closed form here (each is a function of flow·time).
+            filled_or_none = self._fill_mass(state.cylinder_air_kg, dt_s * fill, pressure_pa,
+                                             exact_only)
             if filled_or_none is None:
                 return None
             filled = filled_or_none
@@ -199,7 +210,7 @@ class PlantModel:
         if vent:
             # With both valves open (an interlock violation) the vent sees the fill half-way in.
             vented = min(
-                self._vent_mass(state.chamber_air_kg + 0.5 * filled, dt_s),
+                self._vent_mass(state.chamber_air_kg + 0.5 * filled, dt_s * vent),
                 state.chamber_air_kg + filled,
             )
         return PlantState(

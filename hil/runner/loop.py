@@ -30,6 +30,8 @@ from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
 from hil.errors import ControllerError
+from hil.faults.schedule import FaultSchedule
+from hil.faults.sensor import encode_loadcell
 from hil.plant import gas
 from hil.plant.model import PlantModel, PlantState
 from hil.protocol import (
@@ -116,6 +118,8 @@ class Snapshot:
     frames_received: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
     controller_state: str = "?"
+    #: The faults active at ``t_s``: (kind, when it ends; None: at the end of the run).
+    faults: tuple[tuple[str, float | None], ...] = ()
 
 
 @dataclass
@@ -132,6 +136,8 @@ class LoopResult:
     late_replies: int = 0  # ValveCmds that came after the next LoadCell left (counted missed)
     own_frames_seen: int = 0  # the bench's own frames looped back (udp_multicast does)
     watchdog_closes: int = 0  # Mode WATCHDOG ValveCmds closing both valves (never a reply)
+    # LoadCell frames whose force the DBC cannot carry, packed raw (sensor.out_of_range)
+    loadcells_packed_raw: int = 0
 
 
 @dataclass(slots=True, eq=False)
@@ -163,6 +169,7 @@ class _Run:
     recv_errors: ErrorStreak = field(default_factory=ErrorStreak)
     send_errors: ErrorStreak = field(default_factory=ErrorStreak)
     bus_failure: tuple[float, str] | None = None  # (t_s, what) until it is known who failed
+    loadcells_packed_raw: int = 0
 
 
 class ClosedLoop:
@@ -180,6 +187,8 @@ class ClosedLoop:
             python-can writer.
         on_sample: called with each finished :class:`~hil.trace.TraceRow`.
         controller_gone: returns why the controller is gone (a process that exited), or None.
+        faults: the run's fault windows, for the record and a dashboard (they act through the
+            sensor and the plant the runner wrapped, :mod:`hil.faults`).
     """
 
     # What a dashboard reads besides the above (hil.dashboard.source.DashboardSource).
@@ -202,6 +211,7 @@ class ClosedLoop:
         on_frame: Callable[[can.Message], None] | None = None,
         on_sample: Callable[[TraceRow], None] | None = None,
         controller_gone: Callable[[], str | None] | None = None,
+        faults: FaultSchedule | None = None,
     ):
         self.scenario = scenario
         self.model = model
@@ -213,6 +223,7 @@ class ClosedLoop:
         self.on_frame = on_frame
         self.on_sample = on_sample
         self.controller_gone = controller_gone
+        self.faults = faults or FaultSchedule()
         #: The limits the run will be judged by (set by the runner); a dashboard reads them.
         self.limits: dict[str, float] = dict(scenario.limit_overrides())
         self._run: _Run | None = None
@@ -256,6 +267,7 @@ class ClosedLoop:
             state.cylinder_air_kg,
             n_to_lbf(first.buoyancy_n),
         )
+        builder.faults = self.faults.windows
         pairing = ReplyPairing(
             builder,
             self._finish,
@@ -305,8 +317,10 @@ class ClosedLoop:
                 out = model.observe(plant)
                 reading = sensor.sample(t, out.reaction_force_n)
                 counter = k & 0xFF
-                frame = self.codec.encode(LoadCell(
-                    reading.force_lbf, counter, reading.saturated, False, reading.motors_running))
+                frame, raw = encode_loadcell(self.codec, LoadCell(
+                    reading.force_lbf, counter, reading.saturated, reading.fault,
+                    reading.motors_running))
+                run.loadcells_packed_raw += raw
                 if not opts.fast:
                     sleep_until(deadline, spin_s=self._spin_s)
                 sent_wall = self._send_message(frame, t)
@@ -327,6 +341,8 @@ class ClosedLoop:
                     air_per_buoyancy_kg_per_lbf=self._air_per_buoyancy(out.ambient_pressure_pa),
                     latency_s=nan,
                     schedule_error_s=0.0 if opts.fast else sent_wall - deadline,
+                    sensor_fault=reading.fault,
+                    reading_invalid=reading.invalid,
                 )
                 pairing.sent(counter, row, sent_s=sent_wall, k=k)
                 if opts.fast:
@@ -355,6 +371,7 @@ class ClosedLoop:
             late_replies=pairing.late_replies,
             own_frames_seen=run.own_frames_seen,
             watchdog_closes=pairing.watchdog_closes,
+            loadcells_packed_raw=run.loadcells_packed_raw,
         )
 
     # -- plant ---------------------------------------------------------------------------------
@@ -642,6 +659,9 @@ class ClosedLoop:
 
     def _finish(self, row: TraceRow) -> None:
         run = self._run
+        # What the valves do with the row's command: the same as told, unless a fault says
+        # otherwise (hil.faults.plant), so a check can tell a stuck valve from a bad command.
+        row = row.with_effective(*self.model.effective_valves(row.t_s, row.fill, row.vent))
         run.last_row = row
         run.builder.add_row(row)
         if self.on_sample is not None:
@@ -680,4 +700,5 @@ class ClosedLoop:
             frames_received=run.received,
             rejected=dict(run.rejected),
             controller_state=status.state.name if status else "?",
+            faults=tuple((w.kind, w.end_s) for w in self.faults.active_at(row.t_s)),
         )

@@ -30,7 +30,8 @@ from typing import Any
 import can
 
 from hil.errors import ConfigError
-from hil.trace import BOOL_COLUMNS, COLUMNS, INDEX, TraceRow
+from hil.faults.schedule import FaultSchedule
+from hil.trace import BOOL_COLUMNS, COLUMNS, INDEX, TRACE_COLUMNS, TraceRow
 
 TRACE_NAME = "trace.csv"
 REPORT_NAME = "report.json"
@@ -41,7 +42,8 @@ FLUSH_INTERVAL_S = 0.5
 #: ``report.json``'s verdict while the run has not finished (and after it was killed).
 INCOMPLETE = "incomplete"
 _BOOL_INDEX = tuple(INDEX[name] for name in COLUMNS if name in BOOL_COLUMNS)
-_NAN_INDEX = tuple(INDEX[name] for name in ("estimate_lbf", "latency_s"))
+_NAN_INDEX = tuple(INDEX[name] for name in ("estimate_lbf", "latency_s", "fill_effective",
+                                            "vent_effective"))
 
 
 def file_digest(path: str | Path) -> dict[str, Any]:
@@ -76,12 +78,15 @@ class Recorder:
         started: the report to leave in the folder until the run ends (its verdict is set to
             ``incomplete``); see :func:`hil.runner.run.started_report`.
         flush_interval_s: the longest wall time between two flushes of the trace and bus log.
+        faults: the run's faults, named in the trace's ``faults`` column at each sample.
     """
 
     def __init__(self, out_dir: Path, bus_log: str = "bus.blf",
                  started: dict[str, Any] | None = None,
-                 flush_interval_s: float = FLUSH_INTERVAL_S):
+                 flush_interval_s: float = FLUSH_INTERVAL_S,
+                 faults: FaultSchedule | None = None):
         self.out_dir = Path(out_dir)
+        self._faults = faults or FaultSchedule()
         suffix = "".join(Path(bus_log).suffixes[-2:]) if bus_log.endswith(".gz") else (
             Path(bus_log).suffix)
         writers = sorted(can.io.logger.MESSAGE_WRITERS)
@@ -106,7 +111,7 @@ class Recorder:
             raise ConfigError(f"cannot write the run's files here: {error.strerror}",
                               source=str(self.out_dir)) from None
         self._trace = csv.writer(self._trace_file)
-        self._trace.writerow(COLUMNS)
+        self._trace.writerow(TRACE_COLUMNS)
         self._bus_log = can.Logger(str(self.bus_log_path))
         self._flush_interval_s = flush_interval_s
         self._flush_at = time.perf_counter() + flush_interval_s
@@ -154,6 +159,7 @@ class Recorder:
         for i in _NAN_INDEX:
             if cells[i] != cells[i]:
                 cells[i] = ""
+        cells.append(self._faults.names_at(row.t_s) if self._faults else "")
         try:
             self._trace.writerow(cells)
         except OSError as error:

@@ -28,7 +28,10 @@ from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_
 from hil.bus.open import parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
+from hil.faults.parse import check_fits
+from hil.faults.plant import wrap_plant
 from hil.faults.schedule import FaultSchedule
+from hil.faults.sensor import wrap_sensor
 from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
@@ -150,6 +153,12 @@ def prepare(options: RunOptions) -> tuple[Scenario, float]:
     return scenario, float(deadband)
 
 
+def run_faults(scenario: Scenario, options: RunOptions) -> FaultSchedule:
+    """The run's faults: the scenario's, then those of ``options`` (the command line's, a
+    test's)."""
+    return FaultSchedule((*scenario.faults, *options.faults))
+
+
 def run_bench(
     options: RunOptions,
     *,
@@ -167,9 +176,12 @@ def run_bench(
     """
     scenario, deadband = prepare(options)
     profile = load_plant_profile(scenario.plant)
-    model = PlantModel(profile, scenario.disturbances)
-    sensor = LoadCell(profile.loadcell, np.random.default_rng(options.seed))
     codec = load_codec()
+    faults = run_faults(scenario, options)
+    check_fits(faults, scenario.duration_s, fast=options.fast)
+    model = wrap_plant(PlantModel(profile, scenario.disturbances), faults)
+    sensor = wrap_sensor(LoadCell(profile.loadcell, np.random.default_rng(options.seed)),
+                         faults, options.seed, codec)
     # Every setup error before a bus opens or a file is written (docs/reliability.md).
     try:
         check_run_fits(scenario, profile.loadcell.sample_rate_hz, deadband, codec)
@@ -193,7 +205,7 @@ def run_bench(
     # so that it inherits it).
     with one_core() if options.fast else contextlib.nullcontext():
         return _run(options, scenario, deadband, model, sensor, codec, settings, limits, stop,
-                    on_loop)
+                    on_loop, faults)
 
 
 def _run(
@@ -207,12 +219,15 @@ def _run(
     limits: dict[str, float],
     stop: threading.Event | None,
     on_loop: Callable[[ClosedLoop], None] | None,
+    faults: FaultSchedule,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
     created = _missing_folders(options.out_dir) if options.out_dir else []
     recorder = Recorder(
         options.out_dir, options.bus_log,
-        started=started_report(options, scenario, deadband, limits),
+        started={**started_report(options, scenario, deadband, limits),
+                 "faults": [w.as_dict() for w in faults]},
+        faults=faults,
     ) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(
@@ -233,6 +248,7 @@ def _run(
             on_frame=recorder.on_frame if recorder else None,
             on_sample=recorder.on_sample if recorder else None,
             controller_gone=controller.gone,
+            faults=faults,
         )
         loop.limits = limits  # what a dashboard judges its live checks by
         if on_loop is not None:
@@ -360,7 +376,8 @@ def build_report(
                 "rejected": dict(sorted(result.rejected.items())),
                 "late_replies": result.late_replies,
                 "own_frames_seen": result.own_frames_seen,
-                "watchdog_closes": result.watchdog_closes},
+                "watchdog_closes": result.watchdog_closes,
+                "loadcells_packed_raw": result.loadcells_packed_raw},
         "seed": options.seed,
         "clock": "fast" if options.fast else "realtime",
         "controller_latency_s": options.controller_latency_s if options.fast else None,
@@ -388,6 +405,8 @@ def build_report(
             "limits": limits,
         },
         "controller_failures": [{"t_s": t, "how": how} for t, how in record.controller_failures],
+        # The run's faults (hil.faults), as played: kind, window, parameters.
+        "faults": [w.as_dict() for w in record.faults],
         "checks": [m.to_dict() for m in measurements],
         "versions": _versions(),
     }

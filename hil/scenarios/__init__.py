@@ -12,6 +12,7 @@ from pathlib import Path
 from hil.checks import resolve_limits
 from hil.config import from_table, load_toml, spec
 from hil.errors import ConfigError
+from hil.faults.parse import faults_from_tables
 from hil.paths import fixtures_dir
 from hil.plant.disturbances import Disturbances
 
@@ -84,6 +85,8 @@ class Scenario:
     setpoint: SetpointProgram = field(default_factory=SetpointProgram)
     disturbances: Disturbances = field(default_factory=Disturbances)
     limits: tuple[tuple[str, float], ...] = ()
+    #: Timed faults (``[[faults]]``, :mod:`hil.faults`): :class:`hil.faults.FaultWindow` s.
+    faults: tuple = ()
 
     def limit_overrides(self) -> dict[str, float]:
         return dict(self.limits)
@@ -123,8 +126,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         resolve_limits(limits)
     except ConfigError as error:
         raise ConfigError(error.message, source=str(path), field=error.field) from None
+    faults = faults_from_tables(table.pop("faults", []), str(path))
     scenario = from_table(Scenario, table, source=str(path))
-    return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items())})
+    return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items()), "faults": faults})
 
 
 #: The most samples one run may record: about 0.5 kB of memory each while it runs (trace row,

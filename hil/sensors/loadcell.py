@@ -23,6 +23,12 @@ class LoadCellReading(NamedTuple):
     force_lbf: float
     saturated: bool
     motors_running: bool
+    #: The LoadCell frame's SensorFault bit: the sensor says its reading is not to be trusted
+    #: (a healthy load cell never sets it; :mod:`hil.faults.sensor` does).
+    fault: bool = False
+    #: The value is one this load cell cannot produce (outside its measuring range, or the
+    #: DBC's), sent without the fault bit: a controller must notice it by the value alone.
+    invalid: bool = False
 
 
 class LoadCell:
@@ -41,6 +47,10 @@ class LoadCell:
         # Exact discretisation of a first-order lag sampled at the load cell's rate.
         self._alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * self.period_s) if cutoff else 1.0
         self._filtered_lbf: float | None = None
+        #: The last sample's low-passed force and noise (before saturation and quantisation),
+        #: for a fault that changes one of them (:mod:`hil.faults.sensor`).
+        self.last_filtered_lbf = math.nan
+        self.last_noise_lbf = 0.0
 
     def sample(self, t_s: float, true_force_n: float) -> LoadCellReading:
         """The reading at ``t_s`` of a true reaction force ``true_force_n``."""
@@ -51,10 +61,18 @@ class LoadCell:
         else:
             self._filtered_lbf += self._alpha * (force_lbf - self._filtered_lbf)
         motors = profile.noise.motors_running(t_s)
-        value = self._filtered_lbf + self.noise.next_lbf(t_s, motors)
-        saturated = not profile.range_min_lbf <= value <= profile.range_max_lbf
-        if saturated:
-            value = min(max(value, profile.range_min_lbf), profile.range_max_lbf)
-        if profile.resolution_lbf:
-            value = round(value / profile.resolution_lbf) * profile.resolution_lbf
+        noise = self.noise.next_lbf(t_s, motors)
+        self.last_filtered_lbf, self.last_noise_lbf = self._filtered_lbf, noise
+        value, saturated = self.adc(self._filtered_lbf + noise)
         return LoadCellReading(t_s, value, saturated, motors)
+
+    def adc(self, value_lbf: float) -> tuple[float, bool]:
+        """What the ADC makes of ``value_lbf``: clipped to the measuring range (and whether it
+        was), then quantised."""
+        profile = self.profile
+        saturated = not profile.range_min_lbf <= value_lbf <= profile.range_max_lbf
+        if saturated:
+            value_lbf = min(max(value_lbf, profile.range_min_lbf), profile.range_max_lbf)
+        if profile.resolution_lbf:
+            value_lbf = round(value_lbf / profile.resolution_lbf) * profile.resolution_lbf
+        return value_lbf, saturated
