@@ -10,7 +10,7 @@ doc, whether it needs the plant); the default limits derive from there, and the 
 module per family (:mod:`~hil.checks.timing`, :mod:`~hil.checks.controller`,
 :mod:`~hil.checks.stability_checks` for ``stability.*`` and ``estimate.*``,
 :mod:`~hil.checks.valves`, :mod:`~hil.checks.gas`, :mod:`~hil.checks.plant`,
-:mod:`~hil.checks.bus`), build each measurement from its spec.
+:mod:`~hil.checks.bus`, :mod:`~hil.checks.faults`), build each measurement from its spec.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from hil.checks import bus, controller, gas, plant, stability_checks, timing, valves
+from hil.checks import bus, controller, faults, gas, plant, stability_checks, timing, valves
 from hil.checks.measurement import Limit, Measurement, Outcome, at_least, at_most
 from hil.checks.record import RunRecord
 from hil.checks.specs import RUN_DEADBAND, SPECS, CheckSpec, FollowsDeadband, limit_bound
@@ -62,6 +62,8 @@ _FOLLOW_DEADBAND: dict[str, FollowsDeadband] = {
 
 #: The bench's own schedule: when it fails, the verdict is inconclusive, never fail.
 BENCH_SELF_CHECK = "timing.bench_schedule_error_p99_us"
+#: ``faults.recovery_s`` is judged by the settling limit unless given one of its own.
+SETTLING, RECOVERY = "stability.max_settling_time_s", "faults.recovery_s"
 
 
 class Verdict(StrEnum):
@@ -108,6 +110,9 @@ def evaluate(
     """Every check of ``record``, judged by the default limits with ``limits`` applied; with
     ``rejected`` (frames the bench rejected, by kind) also ``bus.rejected_frames``."""
     deadband = float(np.max(record.deadband_lbf)) if record.samples else math.inf
+    limits = dict(limits or {})
+    if SETTLING in limits and RECOVERY not in limits:
+        limits[RECOVERY] = limits[SETTLING]  # recovering from a fault is settling again
     lim = resolve_limits(limits, deadband_lbf=deadband)
     out: list[Measurement] = []
     out += timing.measure(record, lim)
@@ -117,10 +122,11 @@ def evaluate(
     out += valves.measure(record, lim)
     out += gas.measure(record, lim)
     out += plant.measure(record, lim)
+    out += faults.measure(record, lim)
     out += bus.measure_provenance(record, lim)
     if rejected is not None:
         out += bus.measure(rejected)
-    return out
+    return faults.name_faults(out, record, after_s=lim[SETTLING].bound)
 
 
 def verdict(

@@ -9,6 +9,8 @@ from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
 
 __all__ = ["BOOL_COLUMNS", "COLUMNS", "RecordBuilder", "TraceRow"]
 
+_DEFAULTS = TraceRow._field_defaults
+
 
 class RecordBuilder:
     """Collects rows and events; :meth:`build` returns the :class:`RunRecord`.
@@ -55,6 +57,9 @@ class RecordBuilder:
         """The record of what was collected so far."""
         columns = {}
         data = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(COLUMNS)
+        # Rows of plain tuples without the fault columns (older callers) get their defaults.
+        n = len(self.rows)
+        data += [(_DEFAULTS[name],) * n for name in COLUMNS[len(data):]]
         for name, values in zip(COLUMNS, data, strict=True):
             dtype = bool if name in BOOL_COLUMNS else float
             columns[name] = np.asarray(values, dtype=dtype)

@@ -147,11 +147,11 @@ _SPECS: tuple[CheckSpec, ...] = (
     CheckSpec("valves.interlock_violations", "count", at_most(0),
               "commands opening fill and vent together"),
     CheckSpec("valves.max_opens_per_min", "1/min", at_most(10.0),
-              "the most openings of one valve in any 60 s window"),
+              "the most commanded openings of one valve in any 60 s window"),
     CheckSpec("valves.min_on_time_s", "s", at_least(0.05),
-              "the shortest opening (solenoid pull-in plus drop-out)"),
+              "the shortest commanded opening (solenoid pull-in plus drop-out)"),
     CheckSpec("valves.duty_cycle", "ratio", at_most(0.5),
-              "the busier valve's open fraction of the run"),
+              "the busier valve's commanded open fraction of the run"),
     CheckSpec("gas.waste_ratio", "ratio", at_most(2.0),
               "air taken from the cylinder over the ideal: the air each hold's new buoyancy "
               "needs, never venting any", needs_plant=_CYLINDER_AIR),
@@ -159,6 +159,17 @@ _SPECS: tuple[CheckSpec, ...] = (
               "air left in the supply", needs_plant=_CYLINDER_AIR),
     CheckSpec("plant.off_bottom_s", "s", at_most(0.0),
               "time the vehicle spent lifted off the seabed", needs_plant="the plant state"),
+    # Faults (hil.faults): not applicable (info, no value) in a run without them.
+    CheckSpec("safety.valve_open_during_sensor_fault_s", "s", at_most(0.2),
+              "time a valve was commanded open while the LoadCell frames reported SensorFault "
+              "or a value the load cell cannot produce"),
+    CheckSpec("faults.recovery_s", "s", at_most(15.0),
+              "after each fault window ends, the time until the true force is in the band to "
+              "stay (as settling allows); the limit follows stability.max_settling_time_s",
+              needs_plant=_TRUE_FORCE),
+    CheckSpec("faults.max_error_during_fault_lbf", "lbf", at_most(1.0),
+              "how far the true force went beyond the band while a fault was active (a hold's "
+              "approach before first entering the band not counted)", needs_plant=_TRUE_FORCE),
     CheckSpec("bus.foreign_frames", "count", at_most(0),
               "frames on the bench's own IDs (LoadCell, Setpoint) that the bench did not send: "
               "another sender on the bus"),

@@ -60,7 +60,9 @@ def assert_as_declared(measurements, names, deadband_lbf):
             assert m.limit is None and m.outcome is Outcome.INFO, m.name
         else:
             assert m.limit is not None and m.limit.op == spec.op, m.name
-            assert m.outcome is not Outcome.INFO, m.name
+            # A fault check in a run without faults is not applicable: no value, info, why.
+            assert m.outcome is not Outcome.INFO or (
+                math.isnan(m.value) and m.detail.startswith("not applicable")), m.name
             default = spec.default.at(deadband_lbf) if spec.default is RUN_DEADBAND \
                 else spec.default
             assert m.limit == default, m.name
@@ -128,7 +130,7 @@ def test_the_default_limits_are_the_judged_specs():
 def _needs_plant_before_the_specs(name: str) -> str | None:
     """The observer's rule before the specs: name prefixes, written out here to pin it."""
     only = "which is not on the bus (only the bench knows it)"
-    if name.startswith("stability."):
+    if name.startswith(("stability.", "faults.")):  # faults.*: declared with them (issue 9)
         return f"needs the true plant force, {only}"
     if name.startswith("gas."):
         return f"needs the cylinder's air, {only}"
