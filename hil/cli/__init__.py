@@ -30,7 +30,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _subcommand_modules() -> list[str]:
-    return ["run", "sweep", "demo", "watch", "check", "replay", "report", "devices"]
+    return ["run", "sweep", "demo", "watch", "check", "replay", "report", "devices", "faults"]
 
 
 def build_parser() -> argparse.ArgumentParser:

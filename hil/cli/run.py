@@ -28,10 +28,21 @@ from hil.bus import multicast
 from hil.checks import Outcome
 from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
+from hil.errors import ConfigError
+from hil.faults import FaultSchedule, FaultWindow, parse_fault
 from hil.runner.controller import CONTROLLERS
 from hil.runner.loop import CONTROLLER_LATENCY_S, ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
 from hil.scenarios import known_scenarios
+
+
+def fault_spec(text: str) -> FaultWindow:
+    """argparse type: one ``--fault``, validated against the catalogue (a usage error
+    otherwise, exit 3)."""
+    try:
+        return parse_fault(text)
+    except ConfigError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,6 +70,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="cut the scenario short after S seconds (at most a week)")
     parser.add_argument("--plant", metavar="PROFILE", help="plant profile over the scenario's")
+    parser.add_argument("--fault", type=fault_spec, action="append", default=[],
+                        metavar="KIND@START[+DUR][:k=v,...]",
+                        help="a timed fault over the scenario's, repeatable, e.g. "
+                        "bus.silence@100+3 or sensor.offset@60+30:offset_lbf=8 (hil faults "
+                        "lists the kinds)")
     parser.add_argument("--latency-ms", type=latency_ms, default=CONTROLLER_LATENCY_S * 1000.0,
                         help="fast mode: modelled controller latency, 0 to 1000 ms "
                         f"(default {CONTROLLER_LATENCY_S * 1000.0:g} ms)")
@@ -93,6 +109,7 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
         bus_log=getattr(args, "bus_log", "bus.blf"),
         controller_latency_s=args.latency_ms / 1000.0,
         plant=args.plant,
+        faults=FaultSchedule(tuple(getattr(args, "fault", None) or ())),
     )
 
 

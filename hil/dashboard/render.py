@@ -183,6 +183,10 @@ def side_lines(
              "green" if snap.controller_state == "RUN" else "yellow"),
         (f"  it rejected {sum(controller_rejected.values())}", "dim")
         if controller_rejected else "")
+    for i, (kind, end_s) in enumerate(snap.faults):  # hil.faults: what is broken, until when
+        row("faults" if i == 0 else "", (kind, "bold magenta"),
+            f"  until {end_s:.1f} s ({end_s - snap.t_s:.1f} s left)" if end_s is not None
+            else "  to the end")
     return out
 
 

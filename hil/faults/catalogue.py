@@ -17,6 +17,10 @@ from functools import cache
 SEAM_MODULES = ("hil.faults.sensor", "hil.faults.plant", "hil.faults.bus",
                 "hil.faults.controller")
 
+#: Name endings and their units, longest first.
+_UNITS = (("_lbf_per_s", "lbf/s"), ("_per_s", "1/s"), ("_lbf", "lbf"), ("_ms", "ms"),
+          ("_hz", "Hz"), ("_s", "s"))
+
 
 @dataclass(frozen=True)
 class Param:
@@ -28,6 +32,15 @@ class Param:
     ge: float | None = None
     le: float | None = None
     integer: bool = False
+
+    @property
+    def unit(self) -> str:
+        """The unit its name ends in (``offset_lbf`` → ``lbf``); empty for a ratio, a count or
+        a flag."""
+        for suffix, unit in _UNITS:
+            if self.name.endswith(suffix):
+                return unit
+        return ""
 
     def check(self, value: float) -> str | None:
         """Why ``value`` is not allowed, or None."""

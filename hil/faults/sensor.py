@@ -67,7 +67,7 @@ Effect = Callable[["FaultySensor", FaultWindow, LoadCellReading], LoadCellReadin
 
 
 def _stuck(sensor: FaultySensor, window: FaultWindow, r: LoadCellReading) -> LoadCellReading:
-    held = sensor.held.setdefault(window, sensor.previous or r)
+    held = sensor.held.setdefault(id(window), sensor.previous or r)
     return r._replace(force_lbf=held.force_lbf, saturated=held.saturated)
 
 
@@ -152,7 +152,7 @@ class FaultySensor:
         self.force_range_lbf = force_range_lbf
         self.period_s = sensor.period_s
         self.profile = sensor.profile
-        self.held: dict[FaultWindow, LoadCellReading] = {}
+        self.held: dict[int, LoadCellReading] = {}  # by id(window): the reading it holds
         self.previous: LoadCellReading | None = None
 
     def adc(self, value_lbf: float) -> tuple[float, bool]:

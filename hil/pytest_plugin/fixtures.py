@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import shutil
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ import pytest
 from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_RATE_LBF_PER_S
 from hil.bus import open_bus
 from hil.checks import Measurement
+from hil.faults import FaultSchedule, FaultWindow, parse_fault
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import load_codec
@@ -44,6 +45,8 @@ PASS_THROUGH = frozenset({
     "bus_log", "controller_latency_s", "reply_timeout_s", "kf_fill_rate_lbf_per_s",
     "kf_vent_rate_lbf_per_s",
 })
+#: The marker that adds faults to every ``hil_run`` of a test.
+FAULT_MARK = "hil_fault"
 SESSION_OWNED = {"fast": "--hil-fast/--hil-realtime", "bus": "--hil-bus",
                  "out_dir": "--hil-out", "stop": None}
 
@@ -85,6 +88,10 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
         duration_s: cut the scenario short.
         limits: check name -> bound, over the defaults, the scenario's and ``pytest_hil_limits``.
         plant: a plant profile over the scenario's.
+        faults: timed faults over the scenario's, as ``KIND@START[+DURATION][:k=v,...]``
+            strings or :class:`hil.faults.FaultWindow` s (``hil faults`` lists the kinds);
+            a test marked ``@pytest.mark.hil_fault("sensor.stuck@100+20", ...)`` adds those to
+            every run it makes (a fault matrix: one ``pytest.param`` per kind with the mark).
         bus_log, controller_latency_s, reply_timeout_s, kf_fill_rate_lbf_per_s,
         kf_vent_rate_lbf_per_s: as in :class:`hil.runner.run.RunOptions`.
 
@@ -116,6 +123,7 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
         duration_s: float | None = None,
         limits: dict[str, float] | None = None,
         plant: str | None = None,
+        faults: Iterable[str | FaultWindow] = (),
         **options: Any,
     ) -> HilResult:
         for name in options:
@@ -131,7 +139,7 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
         base = RunOptions(
             scenario=scenario, controller=kind, deadband_lbf=deadband_lbf,
             fast=session.options.fast, bus=session.bus_for(item), seed=run_seed,
-            duration_s=duration_s, plant=plant, **options)
+            duration_s=duration_s, plant=plant, faults=test_faults(item, faults), **options)
         loaded, deadband = prepare(base)
         bench_limits = item.config.hook.pytest_hil_limits(
             item=item, scenario=loaded.name, controller=kind, deadband_lbf=deadband) or {}
@@ -153,6 +161,22 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
         return HilResult(raw, out_dir.name, description, entry)
 
     return run
+
+
+def test_faults(item: pytest.Item, faults: Iterable[str | FaultWindow]) -> FaultSchedule:
+    """The faults of one ``hil_run``: the test's ``hil_fault`` marks (closest first), then its
+    ``faults=`` argument; every string parsed (a bad one is a ConfigError naming it)."""
+    windows: list[FaultWindow] = []
+    for mark in item.iter_markers(FAULT_MARK):
+        for spec in mark.args:
+            windows.append(spec if isinstance(spec, FaultWindow)
+                           else parse_fault(str(spec), f"@pytest.mark.{FAULT_MARK}({spec!r})"))
+    if isinstance(faults, str | FaultWindow):
+        faults = [faults]
+    for spec in faults:
+        windows.append(spec if isinstance(spec, FaultWindow)
+                       else parse_fault(str(spec), f"hil_run(faults=[{spec!r}])"))
+    return FaultSchedule(tuple(windows))
 
 
 @contextlib.contextmanager

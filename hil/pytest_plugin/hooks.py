@@ -23,6 +23,9 @@ from hil.pytest_plugin.session import (
 )
 
 REPORTER_NAME = "vbs_hil_reporter"
+#: Markers that change what a run plays rather than whether it can run.
+MARKERS = {"hil_fault": "hil_fault(SPEC, ...): every hil_run of the test plays these faults "
+           "(KIND@START[+DURATION][:k=v,...], see `hil faults`)"}
 _PROPERTY = re.compile(rf"^{PROPERTY_PREFIX}(?:\[(\d+)\])?:(.+)$")
 
 
@@ -32,7 +35,7 @@ def pytest_addhooks(pluginmanager: pytest.PytestPluginManager) -> None:
 
 def pytest_configure(config: pytest.Config) -> None:
     known = {line.split(":", 1)[0].split("(", 1)[0].strip() for line in config.getini("markers")}
-    for name, text in FEATURES.items():
+    for name, text in {**FEATURES, **MARKERS}.items():
         if name not in known:
             config.addinivalue_line("markers", f"{name}: {text}")
     config.stash[HIL_SESSION] = HilSession(config, resolve_options(config))
