@@ -274,7 +274,8 @@ class BusObserver(can.Listener):
             t_s=t_s, setpoint_lbf=sp, deadband_lbf=db, force_true_lbf=nan,
             force_measured_lbf=frame.force_lbf, estimate_lbf=nan, fill=fill, vent=vent,
             off_bottom=False, wet_weight_lbf=nan, cylinder_air_kg=nan,
-            air_per_buoyancy_kg_per_lbf=nan, latency_s=nan, schedule_error_s=sched)
+            air_per_buoyancy_kg_per_lbf=nan, latency_s=nan, schedule_error_s=sched,
+            sensor_fault=frame.sensor_fault)
         self.pairing.sent(frame.counter, row, sent_s=t_s)
 
     def _on_valvecmd(self, frame: ValveCmd, t_s: float) -> None:
