@@ -196,11 +196,12 @@ def judge_and_write_run_report(
         ("error against setpoint (the paper's Figs. 9-12)",
          "Force minus setpoint with the ±deadband: the true plant force (what the bench judges) "
          "and the controller's estimate (what the paper could plot); the setpoint beneath, "
-         "then the valve states.", error_plot(run.record, title=title)),
+         "then the valve states.", error_plot(run.record, title=title,
+                                                measurements=measurements)),
         ("force traces",
          "Measured, true and estimated reaction force against the setpoint band; the air used "
          "from the cylinder; the controller's reply latency per sample.",
-         force_plot(run.record, title=title)),
+         force_plot(run.record, title=title, measurements=measurements)),
     ]
     page = run_report_html(run, measurements, verdict_text, images)
     if out is None:

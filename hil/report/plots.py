@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import importlib.util
 import io
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from hil.checks import RunRecord
+from hil.checks import Measurement, Outcome, RunRecord
 from hil.errors import HilError
 
 DPI = 100
@@ -24,6 +25,12 @@ SIZE = (int(FIGSIZE[0] * DPI), int(FIGSIZE[1] * DPI))
 
 TRUE, ESTIMATE, MEASURED, SETPOINT = "#1a9850", "#2166ac", "#9e9e9e", "black"
 FILL, VENT = "#1a9850", "#d73027"
+FAULT, FAILED = "#762a83", "#d73027"
+#: The zoomed error panel spans this many deadbands either side of the setpoint.
+ZOOM_DEADBANDS = 3.0
+#: A valve opening is drawn at least this fraction of the run wide, so that a 0.1 s opening in
+#: a long run is more than a fraction of a pixel.
+MIN_OPENING_FRACTION = 1.0 / 600.0
 
 
 class PlotUnavailableError(HilError):
@@ -54,10 +61,33 @@ def png(fig: Any) -> bytes:
     return buffer.getvalue()
 
 
+def _openings(t: np.ndarray, state: np.ndarray, end_s: float) -> list[tuple[float, float]]:
+    """``(start, width)`` of each run of samples with ``state`` set, at least
+    :data:`MIN_OPENING_FRACTION` of the run wide."""
+    if not state.any():
+        return []
+    edges = np.diff(np.concatenate(([0], state.astype(np.int8), [0])))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    nxt = np.append(t[1:], end_s)
+    least = (end_s - float(t[0])) * MIN_OPENING_FRACTION
+    return [(float(t[a]), max(float(nxt[b - 1] - t[a]), least))
+            for a, b in zip(starts, stops, strict=True)]
+
+
 def _valves(ax: Any, record: RunRecord) -> None:
     t = record.t_s
-    ax.fill_between(t, 1.1, 1.1 + 0.8 * record.fill, step="post", color=FILL, lw=0)
-    ax.fill_between(t, 0.1, 0.1 + 0.8 * record.vent, step="post", color=VENT, lw=0)
+    if t.size:
+        ax.broken_barh(_openings(t, record.fill, record.duration_s), (1.1, 0.8), color=FILL,
+                       lw=0)
+        ax.broken_barh(_openings(t, record.vent, record.duration_s), (0.1, 0.8), color=VENT,
+                       lw=0)
+        # What the valves did where it differs from the command (a valve fault).
+        for effective, lo in ((record.fill_effective, 1.1), (record.vent_effective, 0.1)):
+            commanded = record.fill if lo > 1 else record.vent
+            off = np.isfinite(effective) & ((effective > 0) != commanded)
+            if off.any():
+                ax.broken_barh(_openings(t, off, record.duration_s), (lo + 0.3, 0.2),
+                               color=FAULT, lw=0)
     fill_opens = int(np.count_nonzero(np.diff(record.fill.astype(int)) > 0) + record.fill[:1].sum())
     vent_opens = int(np.count_nonzero(np.diff(record.vent.astype(int)) > 0) + record.vent[:1].sum())
     ax.set_yticks([0.5, 1.5], [f"vent ({vent_opens})", f"fill ({fill_opens})"])
@@ -71,43 +101,82 @@ def _has(values: np.ndarray) -> bool:
     return bool(values.size) and not np.all(np.isnan(values))
 
 
-def error_plot(record: RunRecord, *, title: str = "") -> bytes:
-    """The paper's Figs. 9-12: error = force − setpoint against time with the ±deadband (true
-    force and the controller's estimate), the setpoint beneath, and the valve states at the
-    bottom."""
-    fig, (ax, ax_sp, ax_v) = _figure(3, [3.0, 1.3, 0.9])
+def _faults(axes: Sequence[Any], record: RunRecord) -> None:
+    """Shade every fault window on every axis; name it on the second (the first has the
+    legend)."""
+    for i, w in enumerate(record.faults):
+        end = record.duration_s if w.end_s is None else w.end_s
+        for ax in axes:
+            ax.axvspan(w.start_s, end, color=FAULT, alpha=0.12, lw=0)
+        axes[1].annotate(w.kind, (w.start_s, 1.0), xycoords=("data", "axes fraction"),
+                         xytext=(2, -10 - 9 * (i % 3)), textcoords="offset points",
+                         fontsize=8, color=FAULT)
+
+
+def _failed_checks(axes: Sequence[Any], measurements: Sequence[Measurement]) -> None:
+    """A dotted line at the time of every failed check, named on the first axis."""
+    for i, m in enumerate(x for x in measurements
+                          if x.outcome is Outcome.FAIL and x.at_s is not None):
+        for ax in axes:
+            ax.axvline(m.at_s, color=FAILED, ls=":", lw=1.0)
+        axes[0].annotate(f"✗ {m.name}", (m.at_s, 0.0), xycoords=("data", "axes fraction"),
+                         xytext=(2, 4 + 9 * (i % 4)), textcoords="offset points", fontsize=8,
+                         color=FAILED)
+
+
+def _error_traces(ax: Any, record: RunRecord, *, labels: bool) -> None:
     t = record.t_s
     band = record.deadband_lbf
     ax.fill_between(t, -band, band, step="post", color="#fee08b", alpha=0.5, lw=0,
-                    label="± deadband")
+                    label="± deadband" if labels else None)
     ax.step(t, band, where="post", color="black", ls="--", lw=0.9)
     ax.step(t, -band, where="post", color="black", ls="--", lw=0.9)
     ax.axhline(0.0, color="black", lw=0.5, alpha=0.5)
     if _has(record.estimate_lbf):
         ax.plot(t, record.estimate_lbf - record.setpoint_lbf, color=ESTIMATE, lw=1.0,
-                label="estimate − setpoint (the paper's error)")
+                label="estimate − setpoint (the paper's error)" if labels else None)
     if _has(record.force_true_lbf):
         ax.plot(t, record.force_true_lbf - record.setpoint_lbf, color=TRUE, lw=1.3,
-                label="true force − setpoint (judged)")
-    else:
+                label="true force − setpoint (judged)" if labels else None)
+    ax.grid(alpha=0.3)
+
+
+def error_plot(record: RunRecord, *, title: str = "",
+               measurements: Sequence[Measurement] = ()) -> bytes:
+    """The paper's Figs. 9-12: error = force − setpoint against time with the ±deadband (true
+    force and the controller's estimate), the same zoomed to ±3 deadbands (so that a narrow
+    band is more than a strip), the setpoint beneath and the valve states at the bottom
+    (commanded; where a fault made a valve do otherwise, a bar in the middle says so). Fault
+    windows are shaded, and every failed check of ``measurements`` is marked at its time."""
+    fig, (ax, ax_zoom, ax_sp, ax_v) = _figure(4, [2.4, 2.0, 1.0, 0.9])
+    t = record.t_s
+    _error_traces(ax, record, labels=True)
+    if not _has(record.force_true_lbf):
         ax.text(0.01, 0.03, "no true force in this record (seen from the bus)",
                 transform=ax.transAxes, color="#b35806")
     ax.set_ylabel("error (lbf)")
     ax.legend(loc="upper right", fontsize=9, ncols=3)
-    ax.grid(alpha=0.3)
     ax.set_title(title or "error against setpoint (Figs. 9-12)")
+    _error_traces(ax_zoom, record, labels=False)
+    widest = float(np.nanmax(record.deadband_lbf)) if _has(record.deadband_lbf) else 1.0
+    ax_zoom.set_ylim(-ZOOM_DEADBANDS * widest, ZOOM_DEADBANDS * widest)
+    ax_zoom.set_ylabel(f"error, ±{ZOOM_DEADBANDS:g} deadbands\n(lbf)")
     ax_sp.step(t, record.setpoint_lbf, where="post", color=SETPOINT, lw=1.2)
     ax_sp.set_ylabel("setpoint (lbf)")
     ax_sp.grid(alpha=0.3)
     _valves(ax_v, record)
+    axes = (ax, ax_zoom, ax_sp, ax_v)
+    _faults(axes, record)
+    _failed_checks(axes, measurements)
     if t.size:
         ax_v.set_xlim(t[0], record.duration_s)
     return png(fig)
 
 
-def force_plot(record: RunRecord, *, title: str = "") -> bytes:
+def force_plot(record: RunRecord, *, title: str = "",
+               measurements: Sequence[Measurement] = ()) -> bytes:
     """Forces against the setpoint band (measured, true, estimate), the air used and the
-    controller's reply latency."""
+    controller's reply latency; fault windows shaded, failed checks marked."""
     fig, (ax, ax_gas, ax_lat) = _figure(3, [3.0, 1.2, 1.2])
     t = record.t_s
     sp, band = record.setpoint_lbf, record.deadband_lbf
@@ -152,6 +221,9 @@ def force_plot(record: RunRecord, *, title: str = "") -> bytes:
     ax_lat.set_ylabel("reply latency (ms)")
     ax_lat.set_xlabel("time (s)")
     ax_lat.grid(alpha=0.3)
+    axes = (ax, ax_gas, ax_lat)
+    _faults(axes, record)
+    _failed_checks(axes, measurements)
     if t.size:
         ax_lat.set_xlim(t[0], record.duration_s)
     return png(fig)
