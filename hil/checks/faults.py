@@ -148,15 +148,17 @@ def _recovery(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
 
 
 def _max_error(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
-    """How far the true force went beyond the band while any fault was active; a hold's
-    approach before it first entered the band is not counted, unless it never entered."""
+    """How far the true force went beyond the band while any fault was active. A hold's
+    approach before it first entered the band is not counted for as long as settling allows
+    (a healthy controller may take that long); a fault that keeps the force out longer is."""
     if not record.faults:
         return not_applicable(_ERROR, lim, NO_FAULTS)
     during = _window_mask(record, record.faults)
     counted = during.copy()
+    allowed = round(lim["stability.max_settling_time_s"].bound / record.sample_period_s)
     for s in all_hold_stats(record, record.force_true_lbf, settle_tolerance_lbf=0.0):
-        if s.entered_at is not None:
-            counted[s.hold.start:s.entered_at] = False
+        entered = s.hold.stop if s.entered_at is None else s.entered_at
+        counted[s.hold.start:min(entered, s.hold.start + allowed)] = False
     if not during.any():
         return not_applicable(_ERROR, lim, "not applicable: no sample fell inside a fault "
                               "window")

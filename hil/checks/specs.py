@@ -169,7 +169,8 @@ _SPECS: tuple[CheckSpec, ...] = (
               needs_plant=_TRUE_FORCE),
     CheckSpec("faults.max_error_during_fault_lbf", "lbf", at_most(1.0),
               "how far the true force went beyond the band while a fault was active (a hold's "
-              "approach before first entering the band not counted)", needs_plant=_TRUE_FORCE),
+              "approach before first entering the band, up to the settling limit, not counted)",
+              needs_plant=_TRUE_FORCE),
     CheckSpec("bus.foreign_frames", "count", at_most(0),
               "frames on the bench's own IDs (LoadCell, Setpoint) that the bench did not send: "
               "another sender on the bus"),

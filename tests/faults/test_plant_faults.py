@@ -123,9 +123,10 @@ def test_a_fill_valve_stuck_open_is_in_the_record_and_named_in_the_report(tmp_pa
 
 
 def test_a_fill_valve_stuck_closed_starves_the_controller():
-    result = run("valve.fill_stuck_closed@45+15", duration_s=75.0)  # over the step to 15 lbf
+    # Over the step to 15 lbf at 52.5 s, and longer than settling allows (15 s).
+    result = run("valve.fill_stuck_closed@45+25", duration_s=90.0)
     rec = result.loop.record
-    w = window(rec, 45.0, 60.0)
+    w = window(rec, 45.0, 70.0)
     assert rec.fill[w].any() and np.all(rec.fill_effective[w] == 0.0)
     opened = w & rec.fill
     assert np.ptp(rec.cylinder_air_kg[opened]) == 0.0  # not a gram left the cylinder
@@ -173,12 +174,22 @@ def test_a_slow_valve_lags_its_command_in_the_trace():
 
 
 def test_an_empty_supply_gives_no_air():
-    result = run("supply.empty@45+15", duration_s=75.0)
+    result = run("supply.empty@45+25", duration_s=90.0)
     rec = result.loop.record
-    w = window(rec, 45.0, 60.0)
+    w = window(rec, 45.0, 70.0)
     assert rec.fill[w].any() and np.all(rec.fill_effective[w] == 0.0)
     assert np.ptp(rec.cylinder_air_kg[w]) == 0.0
-    assert result.check("faults.max_error_during_fault_lbf").outcome is Outcome.FAIL
+    m = result.check("faults.max_error_during_fault_lbf")
+    assert m.outcome is Outcome.FAIL and m.at_s >= 52.5 + 15.0
+
+
+def test_a_short_starvation_inside_the_settling_allowance_is_caught_by_recovery():
+    """45-60 s ends before settling from the 52.5 s step is due: the error during it is the
+    allowed approach, but the force is late into the band after it."""
+    result = run("supply.empty@45+15", duration_s=90.0)
+    assert result.check("faults.max_error_during_fault_lbf").outcome is Outcome.PASS
+    m = result.check("faults.recovery_s")
+    assert m.outcome is Outcome.FAIL and "supply.empty@45+15" in m.detail
 
 
 def test_a_failed_regulator_fills_three_times_as_fast():
