@@ -188,3 +188,13 @@ def test_a_trace_from_before_the_fault_columns_reads_with_their_defaults(tmp_pat
     path.write_text(",".join(LEGACY_COLUMNS) + "\n" + ",".join(row) + "\n")
     (got,) = read_trace(path)
     assert got.vent and math.isnan(got.fill_effective) and not got.sensor_fault
+
+
+@pytest.mark.parametrize("spec", [
+    pytest.param(s, marks=pytest.mark.hil_fault(s), id=s)
+    for s in ("sensor.stuck@5+3", "valve.fill_leak@5+3")])
+def test_a_fault_matrix_by_parameter_marks(hil_run, spec):
+    """The docs' fault matrix (docs/faults.md): one parameter per kind, each with its mark."""
+    result = hil_run("paper-step", controller="kf", duration_s=20)
+    assert [f["spec"].split(":")[0] for f in result.raw.report["faults"]] == [spec]
+    assert not math.isnan(result.raw.check("faults.recovery_s").value)
