@@ -78,7 +78,9 @@ def checks_table(measurements: list[Measurement], *, show_estimate: bool = False
             continue
         unjudged = m.outcome is Outcome.INFO and math.isnan(m.value) and m.limit is not None
         value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
-        if unjudged:
+        if unjudged and m.detail.startswith("not applicable"):  # a fault check, no faults
+            outcome = "[dim]n/a[/]"
+        elif unjudged:
             outcome = "[dim]not judged[/]"
         else:
             style = {Outcome.PASS: "green", Outcome.FAIL: "bold red",

@@ -167,7 +167,8 @@ def print_result(console: Console, result: RunResult) -> None:
             continue
         value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
         style = {Outcome.PASS: "green", Outcome.FAIL: "bold red", Outcome.INFO: "dim"}[m.outcome]
-        table.add_row(m.name, value, str(m.limit or ""), f"[{style}]{m.outcome.value}[/]")
+        shown = "n/a" if m.detail.startswith("not applicable") else m.outcome.value
+        table.add_row(m.name, value, str(m.limit or ""), f"[{style}]{shown}[/]")
     console.print(table)
     for m in result.failures():
         console.print(f"[red]FAIL[/] {m.summary()}")
