@@ -110,7 +110,8 @@ def _recovery(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
     t, force = record.t_s, record.force_true_lbf
     tolerance = resolvable_error_lbf(record)
     starts = sorted(w.start_s for w in record.faults)
-    worst, worst_at, worst_text, judged = -math.inf, None, "", []
+    worst, worst_at, worst_text, judged, short = -math.inf, None, "", [], []
+    limit = lim[_RECOVERY.name].bound
     for w in record.faults:
         if w.end_s is None or w.end_s >= record.duration_s:
             continue
@@ -128,23 +129,38 @@ def _recovery(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
         hi = hold.setpoint_lbf + hold.deadband_lbf + tolerance
         settled = _in_band_to_stay(force[begin:stop], lo, hi)
         end_t = float(t[stop - 1]) + record.sample_period_s
-        took = (end_t if settled is None else float(t[begin + settled])) - w.end_s
-        took = max(took, 0.0)
+        if settled is None:
+            if end_t - w.end_s < limit:
+                # Out of the band when the stretch ended, but it ended before the limit: no
+                # verdict either way for this window (a pass here would be a guess).
+                short.append(w.spec())
+                continue
+            # Never back: a lower bound, one sample past what it had (beyond the limit).
+            took = end_t - w.end_s + record.sample_period_s
+        else:
+            took = max(float(t[begin + settled]) - w.end_s, 0.0)
         judged.append(w.spec())
         if took > worst:
             worst, worst_at = took, w.end_s
             worst_text = (f"after {w.spec()} ended at t = {w.end_s:g} s, the true force "
-                          + ("never came back into the band to stay before "
-                             + ("the next fault" if later and stop < hold.stop else
+                          + ("had not come back into the band to stay when "
+                             + ("the next fault began" if later and stop < hold.stop else
                                 "the setpoint changed" if hold.stop < record.samples else
                                 "the run ended")
+                             + f", {end_t - w.end_s:.1f} s later (the value is a lower bound)"
                              if settled is None else "came back into the band to stay")
                           + (f" (within ± {tolerance:.2f} lbf beyond it, what the load cell "
                              "resolves)" if tolerance > 0 else ""))
     if not judged:
-        return not_applicable(_RECOVERY, lim, "not applicable: no fault window ended inside "
-                              "the run (one that lasts to the end has nothing to recover from)")
-    return _RECOVERY.judge(worst, lim, at_s=worst_at, detail=worst_text, windows=judged)
+        why = ("not applicable: no fault window ended inside the run (one that lasts to the "
+               "end has nothing to recover from)")
+        if short:
+            why = (f"not applicable: after {', '.join(short)} the true force was still out of "
+                   f"the band when the setpoint changed, the next fault began or the run ended, "
+                   f"less than the {limit:g} s limit later")
+        return not_applicable(_RECOVERY, lim, why)
+    return _RECOVERY.judge(worst, lim, at_s=worst_at, detail=worst_text, windows=judged,
+                           **({"not_judged": short} if short else {}))
 
 
 def _max_error(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:

@@ -207,3 +207,15 @@ def test_a_faulted_run_is_judged_again_the_same_from_its_files(tmp_path):
     rows = (tmp_path / "trace.csv").read_text().splitlines()[1:]
     named = [r.rsplit(",", 1)[1] for r in rows]
     assert named.count("sensor.fault_flag") == 150 and named.count("") == len(rows) - 150
+
+
+def test_recovery_is_not_passed_on_too_little_time():
+    """A window that ends 10 s before the run does, with the force still out of the band at
+    the end: recovery cannot be judged within its 15 s limit, so it is not applicable, never a
+    pass."""
+    result = run("sensor.saturate@50+15", duration_s=75.0)
+    rec = result.loop.record
+    assert abs(rec.force_true_lbf[-1] - rec.setpoint_lbf[-1]) > 2.5 + 1.0  # still out
+    m = result.check("faults.recovery_s")
+    assert m.outcome is Outcome.INFO and math.isnan(m.value)
+    assert "less than the 15 s limit" in m.detail
