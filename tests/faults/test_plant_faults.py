@@ -220,3 +220,10 @@ def test_plant_and_sensor_faults_together_each_act():
     assert rec.fill_effective[window(rec, START, START + 5)].min() == 1.0
     assert set(w.kind for w in rec.faults) == {"valve.fill_stuck_open", "sensor.offset"}
     assert math.isfinite(result.check("faults.recovery_s").value)
+
+
+def test_a_force_that_never_comes_back_fails_recovery_with_a_lower_bound():
+    result = run("valve.fill_stuck_open@120+10", duration_s=150.0)
+    m = result.check("faults.recovery_s")
+    assert m.outcome is Outcome.FAIL and m.value > 15.0
+    assert "lower bound" in m.detail and "valve.fill_stuck_open@120+10" in m.detail
