@@ -87,12 +87,12 @@ def test_hil_check_of_a_bus_log_judges_what_the_bus_can_tell(tmp_path, capsys):
     # Not judged: what needs the plant. Said, not failed.
     unjudged = [m for m in measurements if "not on the bus" in m.detail]
     assert {m.name for m in unjudged} == {n for n in report if n.startswith(
-        ("stability.", "gas.")) or n == "plant.off_bottom_s"}
+        ("stability.", "gas.", "faults.")) or n == "plant.off_bottom_s"}
     assert all(m.outcome.value == "info" and math.isnan(m.value) for m in unjudged)
     code = main(["check", str(out / "bus.blf")])
     printed = capsys.readouterr().out
     assert code == 1  # the valves chatter: that much the bus shows
-    assert "not judged (8)" in printed and "needs the true plant force" in printed
+    assert "not judged (10)" in printed and "needs the true plant force" in printed
     assert "verdict: fail (of the checks that could be judged)" in printed
 
 

@@ -17,13 +17,14 @@ from hil.trace import BOOL_COLUMNS, COLUMNS, INDEX, TraceRow
 
 def test_trace_row_fields_are_the_columns_and_the_csv_header(tmp_path):
     assert TraceRow._fields == COLUMNS == BUILDER_COLUMNS
-    assert BOOL_COLUMNS == BUILDER_BOOL_COLUMNS == {"fill", "vent", "off_bottom"}
+    assert BOOL_COLUMNS == BUILDER_BOOL_COLUMNS == {"fill", "vent", "off_bottom",
+                                                    "sensor_fault", "reading_invalid"}
     assert [INDEX[name] for name in COLUMNS] == list(range(len(COLUMNS)))
     result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=3.0,
                                   out_dir=tmp_path / "run"))
     with (tmp_path / "run" / "trace.csv").open(newline="") as handle:
         header = next(csv.reader(handle))
-    assert tuple(header) == COLUMNS
+    assert tuple(header) == (*COLUMNS, "faults")  # the faults active at each sample
     # Every column is an array of the record, of the declared kind.
     fields = {f.name for f in dataclasses.fields(RunRecord)}
     assert set(COLUMNS) <= fields
