@@ -124,7 +124,7 @@ def test_hil_watch_shows_a_bus_someone_else_drives(tmux, netns, tmp_path):
     tmux.wait_for(r"EXIT=\d+", timeout=15, history=200)
     final = tmux.screen(history=200)
     assert re.search(r"EXIT=[012]\b", final), final
-    assert "not judged (8)" in final
+    assert "not judged (10)" in final
     assert "Traceback" not in final
     # What was watched was recorded, and judges the same from the file.
     assert watched.stat().st_size > 0
