@@ -9,6 +9,8 @@ from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
 
 __all__ = ["BOOL_COLUMNS", "COLUMNS", "RecordBuilder", "TraceRow"]
 
+_DEFAULTS = TraceRow._field_defaults
+
 
 class RecordBuilder:
     """Collects rows and events; :meth:`build` returns the :class:`RunRecord`.
@@ -44,6 +46,8 @@ class RecordBuilder:
         self.unsolicited_events: list[int] = []
         self.controller_failures: list[tuple[float, str]] = []
         self.final_cylinder_air_kg = initial_cylinder_air_kg
+        #: The run's fault windows (hil.faults.FaultWindow).
+        self.faults: tuple = ()
 
     def add_row(self, row: TraceRow) -> None:
         """One sample."""
@@ -53,6 +57,9 @@ class RecordBuilder:
         """The record of what was collected so far."""
         columns = {}
         data = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(COLUMNS)
+        # Rows of plain tuples without the fault columns (older callers) get their defaults.
+        n = len(self.rows)
+        data += [(_DEFAULTS[name],) * n for name in COLUMNS[len(data):]]
         for name, values in zip(COLUMNS, data, strict=True):
             dtype = bool if name in BOOL_COLUMNS else float
             columns[name] = np.asarray(values, dtype=dtype)
@@ -102,4 +109,5 @@ class RecordBuilder:
             unsolicited_commands=None if self.unsolicited_commands is None
             else dict(self.unsolicited_commands),
             controller_failures=list(self.controller_failures),
+            faults=tuple(self.faults),
         )
