@@ -18,3 +18,8 @@ def fixtures_dir() -> Path:
 def dbc_path() -> Path:
     """The single source of truth for the bus: ``fixtures/vbs.dbc``."""
     return fixtures_dir() / "vbs.dbc"
+
+
+def mapping_path() -> Path:
+    """The default mapping of the bench's roles onto :func:`dbc_path`: ``fixtures/vbs.toml``."""
+    return fixtures_dir() / "vbs.toml"

@@ -1,13 +1,23 @@
-"""The typed codec: :mod:`hil.protocol.frames` dataclasses <-> ``can.Message``, through cantools.
+"""The typed codec: :mod:`hil.protocol.frames` dataclasses <-> ``can.Message``, over any DBC.
 
-The DBC is read once with cantools (strict; :func:`load_codec` caches per path) and compiled into
-one :class:`_Spec` per message: the frame class, and per field its signal's start bit, width,
-sign, scale, offset and range as cantools parsed them. The hot path packs those into one integer
-(``int.to_bytes``) with cantools' own scaling rules. That way one encode or decode, with its range
-checks, CRC, ``can.Message`` and dataclass, costs about what ``cantools.Message.encode`` alone
-costs (2-4 us here; ``bench/bench_codec.py`` measures it), and the tests check bit for bit that
-both give the same bytes and values. Nothing about the layout is written here: change the DBC and
-the codec follows.
+A DBC is read once with cantools (strict) and a mapping (:mod:`hil.protocol.mapping`, default
+``fixtures/vbs.toml`` over ``fixtures/vbs.dbc``) says which message and signals play each of the
+bench's roles and which integrity scheme (:mod:`hil.protocol.integrity`) protects each message.
+:func:`load_codec` caches the compiled codec per (DBC, mapping).
+
+Packing has two paths, chosen per message (:func:`hil.protocol.mapping.is_fast`):
+
+- a hand-written packer for Intel, non-multiplexed integer signals: every raw value shifted into
+  one integer, ``int.to_bytes``; ``bench/bench_codec.py`` measures it against cantools' own
+  ``encode``/``decode`` side by side in one run (it pays several times over);
+- cantools' ``Message.encode``/``decode`` (raw values, ``scaling=False``) for everything else:
+  Motorola byte order, multiplexed messages (the multiplexer set to the page the mapped
+  signals are on), float signals, any length, CAN FD.
+
+Raw values are computed here either way, with cantools' own scaling rules, so both paths give
+the same bytes; ``tests/protocol`` checks bit for bit that they agree over every message of
+every DBC in the tests. Nothing about a layout is written here: change the DBC or the mapping
+and the codec follows.
 """
 
 from __future__ import annotations
@@ -15,29 +25,49 @@ from __future__ import annotations
 import functools
 import math
 import operator
-import re
-import typing
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from enum import IntEnum
 from pathlib import Path
+from typing import Any
 
 import can
 import cantools
 
 from hil.errors import ConfigError, ProtocolError
 from hil.files import read_text
-from hil.paths import dbc_path
-from hil.protocol.crc import XOR_OUT, crc8_update, id_register
-from hil.protocol.frames import ENUMS, FRAME_TYPES, Frame
+from hil.paths import dbc_path, mapping_path
+from hil.protocol import mapping as mapping_mod
+from hil.protocol.frames import ControllerState, Frame, LoadCell, Setpoint, ValveCmd
+from hil.protocol.mapping import (
+    BOOL,
+    COUNTER,
+    ENUM,
+    FORCE,
+    INT,
+    MessageMap,
+    ProtocolMap,
+    counter_modulus,
+    is_fast,
+)
 
 #: The kinds of :class:`FrameError`.
 KINDS = ("unknown_id", "length", "crc", "range")
 
-#: Every frame of the protocol has eight data bytes; byte 7 is the CRC.
+#: Classic CAN's longest frame; ``fixtures/vbs.dbc``'s frames all have it.
 FRAME_LENGTH = 8
 CRC_SIGNAL = "CRC"
 
-_FLOAT, _INT, _BOOL, _ENUM = "float", "int", "bool", "enum"
+_FLOAT, _INT, _BOOL, _ENUM, _COMMAND = "float", "int", "bool", "enum", "command"
+_KIND = {FORCE: _FLOAT, BOOL: _BOOL, INT: _INT, COUNTER: _INT, ENUM: _ENUM}
+#: CAN FD data lengths (the DLC codes 9-15 stand for these).
+_FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+#: What a decoded frame holds for a role the mapping leaves out (and has no dataclass default).
+_UNMAPPED: dict[type, dict[str, Any]] = {
+    LoadCell: {"counter": None},
+    ValveCmd: {"mode": None, "echo_counter": None, "estimate_lbf": math.nan},
+    Setpoint: {"deadband_lbf": None},
+}
 
 
 class FrameError(ProtocolError):
@@ -60,158 +90,254 @@ class FrameError(ProtocolError):
 
 def signal_to_field(signal_name: str) -> str:
     """The dataclass field of a DBC signal: ``MotorsRunning`` -> ``motors_running``."""
+    import re
+
     return re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", signal_name).lower()
+
+
+def _fd_length(n: int) -> int:
+    return next(length for length in _FD_LENGTHS if length >= n)
 
 
 @dataclass(frozen=True, slots=True)
 class _Field:
-    name: str
+    name: str  # the frame field (the valve command: "")
     signal: str
     kind: str
-    low: float  # physical range, from the DBC
+    index: int  # position in the spec's signal list
+    low: float  # physical range in the bench's unit (lbf for a force)
     high: float
     unit: str
-    members: dict[int, IntEnum] | None  # value -> enum member, for enums only
-    start: int  # little-endian start bit (the LSB)
-    length: int
-    mask: int
-    signed: bool
-    scale: float
+    to_raw: dict | None  # enum member -> raw; the command: (fill, vent) -> raw
+    from_raw: dict | None
+    scale: float  # raw -> the bench's unit: raw * scale + offset (lbf per unit folded in)
     offset: float
-    raw_low: int  # the physical range in raw units
+    raw_low: int
     raw_high: int
+
+
+class _Packer:
+    """Signals (by index) -> bytes and back, by cantools."""
+
+    def __init__(self, message, names: list[str], constants: dict[str, int]):
+        self.message = message
+        self.names = names
+        self.length = message.length
+        # cantools wants every signal of the selected multiplexer page.
+        self._base = {s.name: 0 for s in message.signals}
+        self._base.update(constants)
+        self._constants = constants
+
+    def pack(self, raws: list) -> bytearray:
+        values = dict(self._base)
+        for name, raw in zip(self.names, raws, strict=True):
+            values[name] = raw
+        data = self.message.encode(values, scaling=False, padding=False, strict=False)
+        return bytearray(data)
+
+    def unpack(self, data: bytes | bytearray) -> list | None:
+        decoded = self.message.decode(bytes(data[:self.length]), decode_choices=False,
+                                      scaling=False)
+        for name, value in self._constants.items():
+            if decoded.get(name) != value:
+                return None  # another multiplexer page of the message
+        try:
+            return [decoded[name] for name in self.names]
+        except KeyError:
+            return None
+
+
+class _FastPacker:
+    """Intel integer signals, not multiplexed: one integer, shifted and masked."""
+
+    def __init__(self, message, names: list[str]):
+        by_name = {s.name: s for s in message.signals}
+        self.length = message.length
+        self.slots = tuple(
+            (by_name[n].start, (1 << by_name[n].length) - 1, by_name[n].length,
+             by_name[n].is_signed) for n in names)
+
+    def pack(self, raws: list) -> bytearray:
+        word = 0
+        for (start, mask, _, _), raw in zip(self.slots, raws, strict=True):
+            word |= (raw & mask) << start
+        return bytearray(word.to_bytes(self.length, "little"))
+
+    def unpack(self, data: bytes | bytearray) -> list:
+        word = int.from_bytes(data, "little")
+        out = []
+        for start, mask, length, signed in self.slots:
+            raw = (word >> start) & mask
+            if signed and raw >> (length - 1):
+                raw -= 1 << length
+            out.append(raw)
+        return out
 
 
 @dataclass(slots=True)
 class _Spec:
     name: str
     frame_id: int
+    extended: bool
     cls: type
-    message: cantools.database.can.Message
+    message: Any
     fields: tuple[_Field, ...]
-    crc_register: int
+    packer: Any
+    scheme: Any
+    counter_index: int | None  # the signal whose value the scheme sees as the counter
+    own_counter_index: int | None  # an E2E counter no role carries: the codec counts it
+    own_counter_modulus: int
+    n_signals: int
+    defaults: dict[str, Any]
     cycle_time_s: float | None
     label: str  # "LoadCell (0x100)"
+    length: int  # bytes on the bus
+    is_fd: bool
+    brs: bool
+    fast: bool
+    tx_counter: int = 0
 
 
-def _kind_of(signal, enum: type[IntEnum] | None) -> str:
-    if enum is not None:
-        return _ENUM
-    if signal.is_float or signal.scale != 1 or signal.offset != 0:
-        return _FLOAT
-    if signal.length == 1 and not signal.is_signed:
-        return _BOOL
-    return _INT
+def _describe_range(field: _Field) -> str:
+    if field.kind is _COMMAND:
+        return "{" + ", ".join(f"{v}: fill={f} vent={w}" for (f, w), v in field.to_raw.items()
+                               ) + "}"
+    if field.to_raw is not None:
+        return "{" + ", ".join(f"{v}: {m.name}" for m, v in field.to_raw.items()) + "}"
+    unit = f" {field.unit}" if field.unit else ""
+    return f"[{field.low:g}, {field.high:g}]{unit}"
 
 
-_ANNOTATION_OF_KIND = {_FLOAT: float, _INT: int, _BOOL: bool}
-
-
-def _compile(db: cantools.database.can.Database, path: Path) -> dict[type, _Spec]:
-    specs: dict[type, _Spec] = {}
-    for cls, name in FRAME_TYPES.items():
-        where = f"{path}: message {name}"
-        try:
-            message = db.get_message_by_name(name)
-        except KeyError:
-            raise ProtocolError(f"{where}: missing from the DBC") from None
-        if message.is_extended_frame or message.length != FRAME_LENGTH:
-            raise ProtocolError(f"{where}: must be a standard-ID frame of {FRAME_LENGTH} bytes")
-        crc = next((s for s in message.signals if s.name == CRC_SIGNAL), None)
-        if crc is None or crc.start != 56 or crc.length != 8 or crc.byte_order != "little_endian":
-            raise ProtocolError(f"{where}: needs a signal CRC in byte 7 (start bit 56, 8 bits)")
-        hints = typing.get_type_hints(cls)
-        wanted = {f.name for f in fields(cls)}
-        compiled = []
-        for signal in message.signals:
-            if signal.name == CRC_SIGNAL:
-                continue
-            field = signal_to_field(signal.name)
-            if field not in wanted:
-                raise ProtocolError(
-                    f"{where}: signal {signal.name} has no field {cls.__name__}.{field}"
-                )
-            wanted.discard(field)
-            enum = ENUMS.get((name, signal.name))
-            kind = _kind_of(signal, enum)
-            members = None
-            if enum is not None:
-                choices = {int(k): str(v) for k, v in (signal.choices or {}).items()}
-                if choices != {m.value: m.name for m in enum}:
-                    raise ProtocolError(
-                        f"{where}: value table of {signal.name} {choices} does not match "
-                        f"{enum.__name__} {[f'{m.value}={m.name}' for m in enum]}"
-                    )
-                members = {m.value: m for m in enum}
-            elif hints[field] is not _ANNOTATION_OF_KIND[kind]:
-                raise ProtocolError(
-                    f"{where}: signal {signal.name} is {kind}, but {cls.__name__}.{field} is "
-                    f"annotated {hints[field]}"
-                )
-            compiled.append(_compile_field(signal, field, kind, members, where))
-        if wanted:
-            raise ProtocolError(f"{where}: no signal for field(s) {sorted(wanted)}")
-        cycle = message.cycle_time
-        specs[cls] = _Spec(
-            name=name,
-            frame_id=message.frame_id,
-            cls=cls,
-            message=message,
-            fields=tuple(compiled),
-            crc_register=id_register(message.frame_id),
-            cycle_time_s=cycle / 1000.0 if cycle else None,
-            label=f"{name} (0x{message.frame_id:03X})",
-        )
-    return specs
-
-
-def _compile_field(signal, field: str, kind: str, members, where: str) -> _Field:
-    if signal.byte_order != "little_endian" or signal.is_float or signal.is_multiplexer:
-        raise ProtocolError(f"{where}: signal {signal.name} must be a little-endian integer signal")
-    if signal.start + signal.length > 56:
-        raise ProtocolError(f"{where}: signal {signal.name} overlaps the CRC in byte 7")
+def _compile_field(bound, index: int, where: str, *, command: bool = False) -> _Field:
+    signal = bound.signal
+    kind = _COMMAND if command else _KIND[bound.role.kind]
     bits = signal.length
-    if signal.is_signed:
+    if signal.is_float:
+        width_low, width_high = -math.inf, math.inf
+    elif signal.is_signed:
         width_low, width_high = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
     else:
         width_low, width_high = 0, (1 << bits) - 1
+    factor = bound.lbf_per_unit
     scale, offset = signal.scale, signal.offset
     low = signal.minimum if signal.minimum is not None else width_low * scale + offset
     high = signal.maximum if signal.maximum is not None else width_high * scale + offset
-    raw_low = math.ceil(round((low - offset) / scale, 6))
-    raw_high = math.floor(round((high - offset) / scale, 6))
-    if raw_low < width_low or raw_high > width_high:
-        raise ProtocolError(
-            f"{where}: range [{low:g}|{high:g}] of {signal.name} does not fit in {bits} bits"
-        )
+    if signal.is_float:
+        raw_low, raw_high = -math.inf, math.inf
+    else:
+        raw_low = math.ceil(round((low - offset) / scale, 6))
+        raw_high = math.floor(round((high - offset) / scale, 6))
+        if raw_low < width_low or raw_high > width_high:
+            raise ProtocolError(
+                f"{where}: range [{low:g}|{high:g}] of {signal.name} does not fit in {bits} bits")
+    to_raw = from_raw = None
+    if bound.values is not None:
+        to_raw = dict(bound.values)
+        from_raw = {raw: key for key, raw in to_raw.items()}
     return _Field(
-        name=field,
+        name="" if command else bound.role.field,
         signal=signal.name,
         kind=kind,
-        low=low,
-        high=high,
-        unit=signal.unit or "",
-        members=members,
-        start=signal.start,
-        length=bits,
-        mask=(1 << bits) - 1,
-        signed=signal.is_signed,
-        scale=scale,
-        offset=offset,
+        index=index,
+        low=low * factor,
+        high=high * factor,
+        unit="lbf" if kind is _FLOAT else (signal.unit or ""),
+        to_raw=to_raw,
+        from_raw=from_raw,
+        scale=scale * factor,
+        offset=offset * factor,
         raw_low=raw_low,
         raw_high=raw_high,
     )
 
 
-def _describe_range(field: _Field) -> str:
-    if field.members is not None:
-        return "{" + ", ".join(f"{v}: {m.name}" for v, m in field.members.items()) + "}"
-    unit = f" {field.unit}" if field.unit else ""
-    return f"[{field.low:g}, {field.high:g}]{unit}"
+def _mux_constants(message, names: list[str], where: str) -> dict[str, int]:
+    """The multiplexer values that put every one of ``names`` on the page encoded."""
+    constants: dict[str, int] = {}
+    by_name = {s.name: s for s in message.signals}
+    pending = list(names)
+    while pending:
+        signal = by_name[pending.pop()]
+        if signal.multiplexer_signal is None:
+            continue
+        value = signal.multiplexer_ids[0]
+        if constants.get(signal.multiplexer_signal, value) != value:
+            raise ProtocolError(f"{where}: the mapped signals are on different pages of "
+                                f"multiplexer {signal.multiplexer_signal}")
+        constants[signal.multiplexer_signal] = value
+        pending.append(signal.multiplexer_signal)
+    return constants
+
+
+def _compile(mm: MessageMap, where: str, force_cantools: bool) -> _Spec:
+    message = mm.message
+    bound = list(mm.roles)
+    names = [b.signal.name for b in bound]
+    fields_: list[_Field] = [_compile_field(b, i, where) for i, b in enumerate(bound)]
+    if mm.command is not None:
+        fields_.append(_compile_field(mm.command, len(names), where, command=True))
+        names.append(mm.command.signal.name)
+    counter_index = next((f.index for f in fields_ if f.name == "counter"), None)
+    own_counter_index = None
+    own_modulus = 1
+    scheme = mm.scheme
+    for owned in mm.scheme_signals:
+        if owned in names:
+            continue
+        names.append(owned)
+        if owned == scheme.counter_signal:
+            own_counter_index = len(names) - 1
+            own_modulus = scheme.counter_modulus or 16
+    if scheme.counter_signal is not None and scheme.counter_signal in names:
+        counter_index = names.index(scheme.counter_signal)
+    fast = is_fast(message) and not force_cantools
+    if fast:
+        packer: Any = _FastPacker(message, names)
+    else:
+        packer = _Packer(message, names, _mux_constants(message, names, where))
+    defaults: dict[str, Any] = {}
+    mapped = {f.name for f in fields_} | ({"fill", "vent"} if mm.command is not None else set())
+    for f in fields(mm.frame):
+        if f.name in mapped:
+            continue
+        if f.name in _UNMAPPED.get(mm.frame, {}):
+            defaults[f.name] = _UNMAPPED[mm.frame][f.name]
+        elif f.default is not MISSING:
+            defaults[f.name] = f.default
+        elif f.name == "state":
+            defaults[f.name] = ControllerState.RUN
+        else:  # pragma: no cover - every required field is mapped or in _UNMAPPED
+            raise ProtocolError(f"{where}: field {f.name} has no signal and no default")
+    cycle = message.cycle_time
+    ident = (f"0x{message.frame_id:08X}" if message.is_extended_frame
+             else f"0x{message.frame_id:03X}")
+    is_fd = bool(message.is_fd) or message.length > FRAME_LENGTH
+    return _Spec(
+        name=message.name,
+        frame_id=message.frame_id,
+        extended=bool(message.is_extended_frame),
+        cls=mm.frame,
+        message=message,
+        fields=tuple(fields_),
+        packer=packer,
+        scheme=scheme,
+        counter_index=counter_index,
+        own_counter_index=own_counter_index,
+        own_counter_modulus=own_modulus,
+        n_signals=len(names),
+        defaults=defaults,
+        cycle_time_s=cycle / 1000.0 if cycle else None,
+        label=f"{message.name} ({ident})",
+        length=_fd_length(message.length) if is_fd else message.length,
+        is_fd=is_fd,
+        brs=is_fd,
+        fast=fast,
+    )
 
 
 class Codec:
-    """Encode and decode the frames of one DBC. Get one with :func:`load_codec`.
+    """Encode and decode the bench's frames on one DBC through one mapping. Get one with
+    :func:`load_codec`.
 
     >>> from hil.protocol import LoadCell, load_codec
     >>> codec = load_codec()
@@ -222,126 +348,200 @@ class Codec:
     LoadCell(force_lbf=12.34, counter=7, saturated=False, sensor_fault=False, motors_running=False)
     """
 
-    def __init__(self, database: cantools.database.can.Database, path: Path):
+    def __init__(self, database: cantools.database.can.Database, path: Path,
+                 protocol: ProtocolMap, *, force_cantools: bool = False):
         self.database = database
         self.path = path
-        self._by_type = _compile(database, path)
-        self._by_id = {spec.frame_id: spec for spec in self._by_type.values()}
-        self._known = ", ".join(f"0x{s.frame_id:03X} {s.name}" for s in self._by_id.values())
+        self.protocol = protocol
+        self.mapping_path = protocol.path
+        self._by_type: dict[type, _Spec] = {}
+        for frame, mm in protocol.messages.items():
+            where = f"{path}: message {mm.message.name}"
+            self._by_type[frame] = _compile(mm, where, force_cantools)
+        self._by_key = {(s.frame_id, s.extended): s for s in self._by_type.values()}
+        specs = sorted(self._by_type.values(), key=lambda s: (s.extended, s.frame_id))
+        self._known = ("standard IDs " if not any(s.extended for s in specs) else "IDs ") + ", ".join(
+            f"0x{s.frame_id:08X} {s.name} (extended)" if s.extended else
+            f"0x{s.frame_id:03X} {s.name}" for s in specs)
 
     # --- lookups (not the hot path) -------------------------------------------------------
+
+    @property
+    def reply_contract(self) -> str:
+        """``echo``, ``any`` or ``event`` (the mapping's ``[contract] reply``)."""
+        return self.protocol.reply
+
+    def has(self, frame_type: type, field: str | None = None) -> bool:
+        """Whether the mapping maps ``frame_type`` (and, with ``field``, that role of it)."""
+        return self.protocol.has(frame_type, field)
 
     def frame_id(self, frame_type: type) -> int:
         """The arbitration ID of a frame class."""
         return self._spec_of(frame_type).frame_id
 
-    def frame_type(self, arbitration_id: int) -> type | None:
-        """The frame class for an arbitration ID, or None if the DBC does not know it."""
-        spec = self._by_id.get(arbitration_id)
+    def is_extended(self, frame_type: type) -> bool:
+        """Whether a frame class goes out with a 29-bit ID."""
+        return self._spec_of(frame_type).extended
+
+    def frame_key(self, frame_type: type) -> tuple[int, bool]:
+        """(arbitration ID, is extended): what tells a frame on the bus."""
+        spec = self._spec_of(frame_type)
+        return spec.frame_id, spec.extended
+
+    def frame_type(self, arbitration_id: int, is_extended_id: bool | None = None) -> type | None:
+        """The frame class for an arbitration ID, or None if the mapping has none; without
+        ``is_extended_id`` a standard ID is looked up first, then an extended one."""
+        if is_extended_id is None:
+            spec = self._by_key.get((arbitration_id, False)) or self._by_key.get(
+                (arbitration_id, True))
+        else:
+            spec = self._by_key.get((arbitration_id, is_extended_id))
         return spec.cls if spec else None
 
     def cycle_time_s(self, frame_type: type) -> float | None:
         """The ``GenMsgCycleTime`` of a frame class in seconds (None for event frames)."""
         return self._spec_of(frame_type).cycle_time_s
 
+    def counter_modulus(self, frame_type: type = LoadCell) -> int:
+        """How many values the frame's counter takes (256 for 8 bits, 15 for E2E profile 1);
+        1 when the frame has no counter."""
+        spec = self._spec_of(frame_type)
+        if spec.counter_index is None:
+            return 1
+        mm = self.protocol.messages[frame_type]
+        name = (mm.scheme.counter_signal if mm.scheme.counter_signal
+                else next(f.signal for f in spec.fields if f.name == "counter"))
+        signal = mm.message.get_signal_by_name(name)
+        return counter_modulus(signal, mm.scheme)
+
     def message(self, frame_type: type) -> cantools.database.can.Message:
         """The cantools ``Message`` of a frame class, for tools and cross-checks."""
         return self._spec_of(frame_type).message
 
     def field_range(self, frame_type: type, field: str) -> tuple[float, float]:
-        """The DBC ``[minimum|maximum]`` of a field, in its physical unit."""
+        """The DBC ``[minimum|maximum]`` of a field, in the bench's unit (lbf for a force)."""
         for f in self._spec_of(frame_type).fields:
             if f.name == field:
                 return f.low, f.high
-        raise KeyError(f"{frame_type.__name__} has no field {field!r}")
+        raise KeyError(f"{frame_type.__name__} has no field {field!r} in this mapping")
+
+    def uses_fast_path(self, frame_type: type) -> bool:
+        """Whether the hand-written packer serves ``frame_type`` (else cantools does)."""
+        return self._spec_of(frame_type).fast
 
     def _spec_of(self, frame_type: type) -> _Spec:
         try:
             return self._by_type[frame_type]
         except KeyError:
-            raise TypeError(f"not a frame of {self.path.name}: {frame_type!r}") from None
+            raise TypeError(f"not a frame of {self.path.name} (or not mapped): "
+                            f"{frame_type!r}") from None
 
     # --- the hot path -----------------------------------------------------------------------
 
     def encode(self, frame: Frame) -> can.Message:
-        """The ``can.Message`` of a typed frame, with its CRC in byte 7.
+        """The ``can.Message`` of a typed frame, its integrity bytes filled in. Fields the
+        mapping gives no signal are left out.
 
         Raises:
             FrameError: kind ``"range"`` if a value is outside its signal's range or value table.
-            TypeError: if ``frame`` is not one of the protocol's frame classes.
+            TypeError: if ``frame`` is not one of the mapped frame classes.
         """
         spec = self._by_type.get(type(frame))
         if spec is None:
-            raise TypeError(f"not a frame of {self.path.name}: {frame!r}")
-        word = 0
+            raise TypeError(f"not a frame of {self.path.name} (or not mapped): {frame!r}")
+        raws = [0] * spec.n_signals
         for f in spec.fields:
-            value = getattr(frame, f.name)
             kind = f.kind
+            if kind is _COMMAND:
+                key = (bool(frame.fill), bool(frame.vent))
+                raw = f.to_raw.get(key)
+                if raw is None:
+                    raise self._encode_range_error(spec, f, key)
+                raws[f.index] = raw
+                continue
+            value = getattr(frame, f.name)
             if kind is _BOOL:
                 raw = 1 if value else 0
             elif kind is _FLOAT:
-                if not f.low <= value <= f.high:  # also rejects NaN
+                if value is None or not f.low <= value <= f.high:  # also rejects NaN
                     raise self._encode_range_error(spec, f, value)
                 # cantools' rule (LinearConversion.numeric_scaled_to_raw)
-                raw = round((float(value) - f.offset) / f.scale)
+                raw = (float(value) - f.offset) / f.scale
+                raw = raw if f.raw_low == -math.inf else round(raw)
+            elif kind is _ENUM:
+                raw = f.to_raw.get(value)
+                if raw is None:
+                    raise self._encode_range_error(spec, f, value)
             else:
-                if type(value) is not int and not isinstance(value, IntEnum):
+                if type(value) is not int:
                     try:
                         value = operator.index(value)
                     except TypeError:
                         raise self._encode_range_error(spec, f, value) from None
-                if (f.members is not None and value not in f.members) or not (
-                    f.low <= value <= f.high
-                ):
+                if not f.low <= value <= f.high:
                     raise self._encode_range_error(spec, f, value)
                 raw = int(value)
-            word |= (raw & f.mask) << f.start
-        body = word.to_bytes(7, "little")
-        data = bytearray(body)
-        data.append(crc8_update(spec.crc_register, body) ^ XOR_OUT)
-        return can.Message(
-            arbitration_id=spec.frame_id, is_extended_id=False, dlc=FRAME_LENGTH, data=data
-        )
+            raws[f.index] = raw
+        counter = 0
+        if spec.own_counter_index is not None:
+            counter = spec.tx_counter
+            spec.tx_counter = (counter + 1) % spec.own_counter_modulus
+            raws[spec.own_counter_index] = counter
+        elif spec.counter_index is not None:
+            counter = raws[spec.counter_index]
+        data = spec.packer.pack(raws)
+        if spec.length > len(data):
+            data.extend(bytes(spec.length - len(data)))
+        spec.scheme.seal(spec.frame_id, data, counter)
+        if spec.is_fd:
+            return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended,
+                               data=data, is_fd=True, bitrate_switch=spec.brs)
+        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended,
+                           dlc=spec.length, data=data)
 
     def decode(self, msg: can.Message) -> Frame:
         """The typed frame of a ``can.Message``.
 
         Raises:
-            FrameError: kind ``"unknown_id"`` (ID not in the DBC, extended ID, error frame),
-                ``"length"`` (DLC not 8, remote or CAN FD frame), ``"crc"`` (byte 7 does not
-                match) or ``"range"`` (a value outside its range or value table). The message
-                names the frame and what was expected.
+            FrameError: kind ``"unknown_id"`` (ID not mapped, standard/extended not as the DBC
+                says, error frame, another multiplexer page), ``"length"`` (DLC not the DBC's,
+                remote frame, CAN FD where the DBC says classic or back), ``"crc"`` (the
+                integrity check fails) or ``"range"`` (a value outside its range or value
+                table). The message names the frame and what was expected.
         """
-        frame_id = msg.arbitration_id
-        spec = self._by_id.get(frame_id)
-        if spec is None or msg.is_extended_id or msg.is_error_frame:
+        spec = self._by_key.get((msg.arbitration_id, msg.is_extended_id))
+        if spec is None or msg.is_error_frame:
             raise self._unknown_error(msg)
         data = msg.data
-        if len(data) != FRAME_LENGTH or msg.is_remote_frame or msg.is_fd:
+        if len(data) != spec.length or msg.is_remote_frame or bool(msg.is_fd) != spec.is_fd:
             raise self._length_error(spec, msg)
-        expected = crc8_update(spec.crc_register, data[:7]) ^ XOR_OUT
-        if data[7] != expected:
+        raws = spec.packer.unpack(data)
+        if raws is None:
             raise FrameError(
-                "crc",
-                f"{spec.label}: CRC byte 7 is 0x{data[7]:02X}, expected 0x{expected:02X} "
-                f"(CRC-8/SAE-J1850 over ID low byte, ID high byte, data bytes 0-6); "
-                f"data {bytes(data).hex(' ')}",
-                frame_id=frame_id,
-                frame_name=spec.name,
-            )
-        word = int.from_bytes(data, "little")
-        kwargs = {}
+                "unknown_id", f"{spec.label}: another multiplexer page than the mapping reads",
+                frame_id=spec.frame_id, frame_name=spec.name)
+        counter = raws[spec.counter_index] if spec.counter_index is not None else 0
+        problem = spec.scheme.check(spec.frame_id, data, counter)
+        if problem is not None:
+            raise FrameError(
+                "crc", f"{spec.label}: {problem}; data {bytes(data).hex(' ')}",
+                frame_id=spec.frame_id, frame_name=spec.name)
+        kwargs = dict(spec.defaults) if spec.defaults else {}
         for f in spec.fields:
-            raw = (word >> f.start) & f.mask
-            if f.signed and raw >> (f.length - 1):
-                raw -= 1 << f.length
+            raw = raws[f.index]
             kind = f.kind
             if kind is _BOOL:
-                value = raw == 1
+                value = raw == 1 if f.raw_high == 1 else raw != 0
             elif kind is _ENUM:
-                value = f.members.get(raw)
+                value = f.from_raw.get(raw)
                 if value is None:
                     raise self._decode_range_error(spec, f, raw)
+            elif kind is _COMMAND:
+                pair = f.from_raw.get(raw)
+                if pair is None:
+                    raise self._decode_range_error(spec, f, raw)
+                kwargs["fill"], kwargs["vent"] = pair
+                continue
             elif not f.raw_low <= raw <= f.raw_high:
                 raise self._decode_range_error(spec, f, raw * f.scale + f.offset)
             elif kind is _FLOAT:
@@ -359,8 +559,7 @@ class Codec:
             what = f"extended ID 0x{msg.arbitration_id:08X}"
         return FrameError(
             "unknown_id",
-            f"{what} (DLC {msg.dlc}) is not a frame of {self.path.name}; it has standard IDs "
-            f"{self._known}",
+            f"{what} (DLC {msg.dlc}) is not a frame of {self.path.name}; it has {self._known}",
             frame_id=msg.arbitration_id,
         )
 
@@ -372,18 +571,20 @@ class Codec:
             got = f"a CAN FD frame of {len(msg.data)} bytes"
         else:
             got = f"{len(msg.data)} data bytes"
+        want = "a CAN FD" if spec.is_fd else "a classic"
         return FrameError(
             "length",
-            f"{spec.label}: {got}, expected a classic data frame of {FRAME_LENGTH} bytes",
+            f"{spec.label}: {got}, expected {want} data frame of {spec.length} bytes",
             frame_id=spec.frame_id,
             frame_name=spec.name,
         )
 
     @staticmethod
     def _encode_range_error(spec: _Spec, f: _Field, value: object) -> FrameError:
+        what = f"fill, vent = {value!r}" if f.kind is _COMMAND else f"{f.name} = {value!r}"
         return FrameError(
             "range",
-            f"{spec.label}: cannot encode {f.name} = {value!r}; signal {f.signal} takes "
+            f"{spec.label}: cannot encode {what}; signal {f.signal} takes "
             f"{_describe_range(f)}",
             frame_id=spec.frame_id,
             frame_name=spec.name,
@@ -399,25 +600,38 @@ class Codec:
         )
 
 
-@functools.lru_cache(maxsize=8)
-def _load(path: Path) -> Codec:
+def _read_dbc(path: Path) -> cantools.database.can.Database:
     try:
         text = read_text(path, "a DBC file")
     except ConfigError as error:
         raise ProtocolError(str(error)) from None
     try:
-        db = cantools.database.load_string(text, database_format="dbc", strict=True)
+        return cantools.database.load_string(text, database_format="dbc", strict=True)
     except Exception as error:  # cantools raises several parse error types
         raise ProtocolError(f"{path}: cannot load the DBC: {error}") from error
-    return Codec(db, path)
 
 
-def load_codec(path: str | Path | None = None) -> Codec:
-    """The codec of a DBC (default :func:`hil.paths.dbc_path`), loaded and compiled once per path.
+@functools.lru_cache(maxsize=16)
+def _load(path: Path, mapping: Path, force_cantools: bool) -> Codec:
+    db = _read_dbc(path)
+    protocol = mapping_mod.load_mapping(mapping, db, dbc_path=path)
+    return Codec(db, path, protocol, force_cantools=force_cantools)
+
+
+def load_codec(
+    path: str | Path | None = None,
+    mapping: str | Path | None = None,
+    *,
+    force_cantools: bool = False,
+) -> Codec:
+    """The codec of a DBC (default :func:`hil.paths.dbc_path`) through a mapping (default
+    :func:`hil.paths.mapping_path`, the roles of ``fixtures/vbs.dbc``), loaded and compiled once
+    per pair. ``force_cantools`` packs every message through cantools (for the cross-checks).
 
     Raises:
-        ProtocolError: if the file is missing, does not parse with cantools (strict), or does not
-            match the frame classes of :mod:`hil.protocol.frames`.
+        ProtocolError: if the DBC is missing or does not parse with cantools (strict).
+        ConfigError: if the mapping is missing, malformed or names what the DBC lacks.
     """
     resolved = Path(path).resolve() if path is not None else dbc_path().resolve()
-    return _load(resolved)
+    resolved_map = Path(mapping).resolve() if mapping is not None else mapping_path().resolve()
+    return _load(resolved, resolved_map, force_cantools)

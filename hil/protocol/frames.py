@@ -1,14 +1,15 @@
-"""The typed frames of ``fixtures/vbs.dbc``: one frozen dataclass per message, lbf at this edge.
+"""The bench's typed frames: one frozen dataclass per role, lbf at this edge, whatever the DBC.
 
-Field names are the DBC signal names in snake case (``Force_lbf`` -> ``force_lbf``,
-``MotorsRunning`` -> ``motors_running``); the CRC signal has no field because the codec fills and
-checks it. :func:`hil.protocol.load_codec` checks at load time that every field has its signal,
-every signal (but CRC) its field, and every enum its value table, so the DBC stays the single
-source of truth and a mismatch fails at start-up, not in the middle of a run.
+Field names are ``fixtures/vbs.dbc``'s signal names in snake case (``Force_lbf`` ->
+``force_lbf``); another DBC's messages and signals play these roles through a mapping
+(:mod:`hil.protocol.mapping`). The integrity bytes have no field: the codec fills and checks
+them. A role the mapping leaves out decodes as None (a counter, the deadband, the valve mode),
+NaN (the estimate) or the field's default, and is left out when encoding.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -43,7 +44,7 @@ class Setpoint:
     """Mission -> controller (0x080, every 1000 ms and on change)."""
 
     setpoint_lbf: float
-    deadband_lbf: float
+    deadband_lbf: float | None  # None: the mapping has no deadband (the controller keeps its own)
     mode: SetpointMode = SetpointMode.REGULATE
     counter: int = 0
 
@@ -53,7 +54,7 @@ class LoadCell:
     """Bench -> controller (0x100, every 100 ms): one load-cell sample."""
 
     force_lbf: float
-    counter: int
+    counter: int | None  # None: the mapping has no counter
     saturated: bool = False
     sensor_fault: bool = False
     motors_running: bool = False
@@ -65,9 +66,9 @@ class ValveCmd:
 
     fill: bool
     vent: bool
-    mode: ValveMode
-    echo_counter: int
-    estimate_lbf: float
+    mode: ValveMode | None = None  # None: the mapping has no mode signal
+    echo_counter: int | None = None  # None: the controller echoes no counter
+    estimate_lbf: float = math.nan  # NaN: the controller reports no estimate
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.errors import ProtocolError
+from hil.errors import ConfigError, ProtocolError
 from hil.protocol import (
     KINDS,
     ControllerState,
@@ -227,7 +227,9 @@ def test_a_dbc_that_does_not_match_the_frames_fails_at_load(tmp_path):
     text = dbc_path().read_text().replace("SG_ EchoCounter :", "SG_ EchoCount :")
     broken = tmp_path / "broken.dbc"
     broken.write_text(text)
-    with pytest.raises(ProtocolError, match=r"EchoCount has no field ValveCmd\.echo_count"):
+    # The default mapping names the signal the DBC no longer has, and lists what it has.
+    with pytest.raises(ConfigError, match=r"vbs\.toml: valve\.echo_counter: no signal "
+                       r"'EchoCounter' in message ValveCmd; it has: Fill, Vent, Mode, EchoCount,"):
         load_codec(broken)
     with pytest.raises(ProtocolError, match="no such file; expected a DBC"):
         load_codec(tmp_path / "missing.dbc")
