@@ -3,11 +3,13 @@
     firmware-stub --bus virtual:hil --controller kf --deadband 1.25
     firmware-stub --slcan-pty --controller ma --deadband 5     # prints: slcan device: /dev/pts/N
     firmware-stub --bus udp_multicast:239.74.163.2 ...        # only in a private netns
+    firmware-stub --dbc fixtures/vbs-alt.dbc --mapping fixtures/vbs-alt.toml --bus virtual:x
 
 With ``--slcan-pty`` the first line on stdout is ``slcan device: PATH`` (flushed), for a parent
 process to read; open it with ``slcan:PATH``. Every run then prints ``firmware-stub ready``
 once it serves the bus. Logs go to stderr. SIGINT and SIGTERM stop it cleanly (exit 0); bad
-options exit 2 and a bus that cannot be opened exits 1, each with a one-line reason.
+options (a DBC or mapping that does not load among them) exit 2 and a bus that cannot be
+opened exits 1, each with a one-line reason.
 
 ``--parent PID`` ties the stub's life to the process that started it (the bench does so): a stub
 that outlived its bench would answer the next run's LoadCell frames and make a run with no
@@ -59,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Stand-in VBS controller (moving average or Kalman filter + bang-bang) "
-        "on a CAN bus; knows only fixtures/vbs.dbc.",
+        "on a CAN bus; knows only the DBC and its mapping (default fixtures/vbs.dbc).",
     )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
@@ -76,6 +78,15 @@ def build_parser() -> argparse.ArgumentParser:
         "its path ('slcan device: /dev/pts/N')",
     )
     parser.add_argument("--controller", choices=["ma", "kf"], default="kf", help="(default: kf)")
+    parser.add_argument(
+        "--dbc", metavar="FILE", default=None,
+        help="the DBC to speak (default: fixtures/vbs.dbc)",
+    )
+    parser.add_argument(
+        "--mapping", metavar="FILE", default=None,
+        help="the TOML mapping of the bench's roles onto the DBC's signals "
+        "(default: fixtures/vbs.toml; docs/protocol.md)",
+    )
     parser.add_argument(
         "--deadband",
         type=_number(0.0),
@@ -186,6 +197,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: parent process {args.parent} is gone; not starting",
               file=sys.stderr)
         return EXIT_ERROR
+    from hil.protocol import load_codec
+
+    try:
+        codec = load_codec(args.dbc, args.mapping)
+    except HilError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         bus = _open(args)
     except HilError as error:
@@ -205,6 +223,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             watchdog_s=args.watchdog,
             heartbeat_s=args.heartbeat,
             sample_period_s=args.sample_period,
+            codec=codec,
         )
 
         def _stop(signum: int, _frame: object) -> None:

@@ -148,12 +148,24 @@ class ControllerLogic:
         self.heartbeat_s = heartbeat_s
         self.status_every = max(1, int(status_every))
 
-        self._loadcell_id = self.codec.frame_id(LoadCell)
-        self._setpoint_id = self.codec.frame_id(Setpoint)
-        self._ignored_ids = frozenset(
-            {self.codec.frame_id(ValveCmd), self.codec.frame_id(ControllerStatus)}
-        )
-        self._estimate_range = self.codec.field_range(ValveCmd, "estimate_lbf")
+        codec = self.codec
+        # Frames are told by (ID, extended), as the mapping's DBC gives them.
+        ignored = {codec.frame_key(ValveCmd)}
+        self._has_status = codec.has(ControllerStatus)
+        if self._has_status:
+            ignored.add(codec.frame_key(ControllerStatus))
+        else:  # nothing to send: the idle heartbeat never comes due
+            self.heartbeat_s = math.inf
+        self._ignored_keys = frozenset(ignored)
+        self._estimate_range = (
+            codec.field_range(ValveCmd, "estimate_lbf") if codec.has(ValveCmd, "estimate_lbf")
+            else (-math.inf, math.inf))
+        self._counter_modulus = codec.counter_modulus(LoadCell)
+        self._status_modulus = (
+            codec.counter_modulus(ControllerStatus) if self._has_status else 1)
+        #: "event": send a ValveCmd only when the command changes (no reply per LoadCell).
+        self._event_driven = codec.reply_contract == "event"
+        self._last_sent: tuple | None = None
 
         self._counts = dict.fromkeys(NodeStats.__dataclass_fields__, 0)
         self._last_counter: int | None = None  # for the sequence check (resyncs on rejects)
@@ -172,7 +184,7 @@ class ControllerLogic:
     def on_message(self, msg: can.Message, now: float) -> list[can.Message]:
         """Handle one received frame; return the frames to send, in order."""
         self._counts["received"] += 1
-        if msg.arbitration_id in self._ignored_ids and not msg.is_extended_id:
+        if (msg.arbitration_id, msg.is_extended_id) in self._ignored_keys:
             self._counts["ignored"] += 1
             return []
         try:
@@ -199,7 +211,7 @@ class ControllerLogic:
         idle_since = self._last_status_at
         if self._last_loadcell_at is not None and self._last_loadcell_at > idle_since:
             idle_since = self._last_loadcell_at
-        if now - idle_since >= self.heartbeat_s:
+        if now - idle_since >= self.heartbeat_s and self._has_status:
             out.append(self._status(now))
         return out
 
@@ -233,7 +245,8 @@ class ControllerLogic:
 
     def _on_loadcell(self, frame: LoadCell, now: float) -> list[can.Message]:
         counts = self._counts
-        if not self._resync and frame.counter != (self._last_counter + 1) & 0xFF:
+        if (not self._resync and frame.counter is not None
+                and frame.counter != (self._last_counter + 1) % self._counter_modulus):
             counts["rejected_counter"] += 1
             log.debug("rejected: LoadCell counter %d after %d", frame.counter, self._last_counter)
             self._last_counter = frame.counter  # resync: the next consecutive frame is accepted
@@ -262,15 +275,18 @@ class ControllerLogic:
         self._valves = (fill, vent)
 
         out = []
-        if self._run_accepted % self.status_every == 0:
+        if self._run_accepted % self.status_every == 0 and self._has_status:
             out.append(self._status(now))
         self._run_accepted += 1
+        if self._event_driven and self._last_sent == (fill, vent, mode):
+            return out
         out.append(self._valve_cmd(fill, vent, mode, frame.counter, estimate))
         return out
 
     def _on_setpoint(self, frame: Setpoint) -> None:
         self.setpoint_lbf = frame.setpoint_lbf
-        self.deadband_lbf = frame.deadband_lbf
+        if frame.deadband_lbf is not None:  # a mapping without one: the configured deadband
+            self.deadband_lbf = frame.deadband_lbf
         self.mode = frame.mode
         self.setpoint_missing = False
         self._counts["setpoints"] += 1
@@ -284,7 +300,8 @@ class ControllerLogic:
             "watchdog: no valid LoadCell for %.3f s, valves closed",
             now - self._last_loadcell_at,
         )
-        out.append(self._status(now))
+        if self._has_status:
+            out.append(self._status(now))
         echo, estimate = self._last_accepted_counter, self.estimator.estimate
         out.append(self._valve_cmd(False, False, ValveMode.WATCHDOG, echo, estimate))
         # Frames that come back after a silence start a new mission: the estimate of the old one
@@ -299,6 +316,7 @@ class ControllerLogic:
             estimate = 0.0
         estimate = low if estimate < low else high if estimate > high else estimate
         self._counts["replies"] += 1
+        self._last_sent = (fill, vent, mode)
         return self.codec.encode(
             ValveCmd(fill=fill, vent=vent, mode=mode, echo_counter=echo, estimate_lbf=estimate)
         )
@@ -317,7 +335,7 @@ class ControllerLogic:
             rejected_range=min(c["rejected_range"], _SATURATE),
             counter=self._status_counter,
         )
-        self._status_counter = (self._status_counter + 1) & 0xFF
+        self._status_counter = (self._status_counter + 1) % self._status_modulus
         self._last_status_at = now
         c["heartbeats"] += 1
         return self.codec.encode(frame)

@@ -26,7 +26,6 @@ import functools
 import math
 import operator
 from dataclasses import MISSING, dataclass, fields
-from enum import IntEnum
 from pathlib import Path
 from typing import Any
 
@@ -360,9 +359,11 @@ class Codec:
             self._by_type[frame] = _compile(mm, where, force_cantools)
         self._by_key = {(s.frame_id, s.extended): s for s in self._by_type.values()}
         specs = sorted(self._by_type.values(), key=lambda s: (s.extended, s.frame_id))
-        self._known = ("standard IDs " if not any(s.extended for s in specs) else "IDs ") + ", ".join(
+        listing = ", ".join(
             f"0x{s.frame_id:08X} {s.name} (extended)" if s.extended else
             f"0x{s.frame_id:03X} {s.name}" for s in specs)
+        kind = "IDs" if any(s.extended for s in specs) else "standard IDs"
+        self._known = f"{kind} {listing}"
 
     # --- lookups (not the hot path) -------------------------------------------------------
 

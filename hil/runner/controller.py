@@ -45,9 +45,14 @@ class StubSettings:
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
     kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
     sample_period_s: float = DEFAULT_DT_S  # the load cell's, from the plant profile
+    #: the DBC and mapping a stub process is started with (None: the repository's)
+    dbc: str | None = None
+    mapping: str | None = None
 
     def argv(self) -> list[str]:
-        return [
+        protocol = [*(["--dbc", self.dbc] if self.dbc else []),
+                    *(["--mapping", self.mapping] if self.mapping else [])]
+        return [*protocol,
             "--controller", self.controller,
             "--deadband", f"{self.deadband_lbf:g}",
             "--kf-fill-rate", f"{self.kf_fill_rate_lbf_per_s:g}",

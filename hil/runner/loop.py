@@ -29,7 +29,7 @@ from hil.bus import hears_own_frames
 from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
-from hil.errors import ControllerError
+from hil.errors import ConfigError, ControllerError
 from hil.plant import gas
 from hil.plant.model import PlantModel, PlantState
 from hil.protocol import (
@@ -223,12 +223,16 @@ class ClosedLoop:
         self._spin_s = min(self.options.spin_s, self.period_s / 5.0)
         # Time kept free before each deadline to build the frame (and to spin).
         self._guard_s = min(self._spin_s + 0.0003, self.period_s / 3.0)
-        self._ids = {
-            codec.frame_id(ValveCmd): ValveCmd,
-            codec.frame_id(ControllerStatus): ControllerStatus,
-        }
-        self._own_ids = {codec.frame_id(LoadCell): "LoadCell",
-                         codec.frame_id(Setpoint): "Setpoint"}
+        # Frames are told by (ID, extended): a DBC may use 29-bit IDs, and an 11-bit frame
+        # with the number of a 29-bit message is another frame.
+        self._ids = {codec.frame_key(ValveCmd): ValveCmd}
+        if codec.has(ControllerStatus):
+            self._ids[codec.frame_key(ControllerStatus)] = ControllerStatus
+        self._own_ids = {codec.frame_key(LoadCell): "LoadCell"}
+        self._sends_setpoint = codec.has(Setpoint)
+        if self._sends_setpoint:
+            self._own_ids[codec.frame_key(Setpoint)] = "Setpoint"
+        self._counter_modulus = codec.counter_modulus(LoadCell)
         self._hears_itself = hears_own_frames(bus)
 
     @property
@@ -256,12 +260,18 @@ class ClosedLoop:
             state.cylinder_air_kg,
             n_to_lbf(first.buoyancy_n),
         )
+        contract = self.codec.reply_contract
+        if contract == "event" and opts.fast:
+            raise ConfigError(
+                "the mapping's reply contract is event (no reply per LoadCell): such a "
+                "controller runs in real time only (--realtime)", field="contract.reply")
         pairing = ReplyPairing(
             builder,
             self._finish,
             dead_after_missed=opts.dead_after_missed,
             gone=self.controller_gone,
             on_never_answered=self._never_answered if opts.fast else None,
+            contract=contract,
         )
         samples = round(self.scenario.duration_s / period)
         setpoint_counter = 0
@@ -291,9 +301,9 @@ class ClosedLoop:
                     self._settle_bus_failure(final=False)
                 self._advance_to(t)
                 sp = self.scenario.setpoint.setpoint_lbf(t)
-                if (sp, self.deadband_lbf) != last_setpoint or (
+                if self._sends_setpoint and ((sp, self.deadband_lbf) != last_setpoint or (
                     t - last_setpoint_t >= opts.setpoint_period_s - 1e-9
-                ):
+                )):
                     # Ahead of its LoadCell (by the guard time in real time), so the
                     # controller holds the new setpoint when the sample comes.
                     self._send(
@@ -304,7 +314,7 @@ class ClosedLoop:
                 plant = run.state
                 out = model.observe(plant)
                 reading = sensor.sample(t, out.reaction_force_n)
-                counter = k & 0xFF
+                counter = k % self._counter_modulus
                 frame = self.codec.encode(LoadCell(
                     reading.force_lbf, counter, reading.saturated, False, reading.motors_running))
                 if not opts.fast:
@@ -520,12 +530,13 @@ class ClosedLoop:
         fast = self.options.fast
         run.received += 1
         run_t = run.now if fast else wall - run.t0
-        frame_type = self._ids.get(msg.arbitration_id)
-        if frame_type is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+        key = (msg.arbitration_id, msg.is_extended_id)
+        frame_type = self._ids.get(key)
+        if frame_type is None or msg.is_error_frame or msg.is_remote_frame:
             if msg.is_error_frame:
                 run.rejected["error_frame"] += 1
                 run.last_rejection = "an error frame"
-            elif msg.arbitration_id in self._own_ids and not msg.is_extended_id:
+            elif key in self._own_ids:
                 if self._own_echo(msg):
                     # udp_multicast loops a node's own frames back to it: not a bad frame,
                     # and not logged again (it was logged when sent).
@@ -533,12 +544,12 @@ class ClosedLoop:
                     return None
                 else:
                     # Another sender on the bench's ID: its frame reaches the controller too.
-                    run.pairing.foreign(self._own_ids[msg.arbitration_id])
+                    run.pairing.foreign(self._own_ids[key])
             else:
                 run.rejected["unknown_id"] += 1
                 run.last_rejection = (
-                    f"ID {msg.arbitration_id:#x} is "
-                    + ("an extended (29-bit) ID" if msg.is_extended_id else "not in the DBC"))
+                    f"{'extended' if msg.is_extended_id else 'standard'} ID "
+                    f"{msg.arbitration_id:#x} is not a frame the mapping reads")
             self._log(msg, run_t)
             return None
         try:
@@ -566,7 +577,7 @@ class ClosedLoop:
         if answered is None:
             return None
         self._finish(answered)
-        return frame.echo_counter
+        return run.pairing.last_answered
 
     def _log(self, msg: can.Message, t_s: float) -> None:
         """Log a received frame as received (``is_rx``) on the log's one channel. The echo of a

@@ -28,6 +28,12 @@ Provenance (issue 13), written once for both users:
   known to be foreign is the caller's (the bench knows what it sent, a bystander sees a counter
   out of sequence). The dead rule names them: a controller that stops answering among foreign
   LoadCell frames may be answering them.
+- *Reply contracts* (the mapping's ``[contract] reply``, issue 10): ``echo`` as above; ``any``:
+  the first ValveCmd after a LoadCell answers it, whatever it echoes (a controller that echoes
+  no counter; a second one in the same period answers nothing and is unsolicited); ``event``:
+  no reply contract at all (real time only): every sample is finished as it is sent, with the
+  valves in force, no reply is waited for or missed, and a command is only ever unsolicited as
+  a watchdog close with a valve open.
 - *A time-based dead rule.* :meth:`ReplyPairing._check_dead` is the only place the rule lives; it
   is given the sample time of the frame that just expired.
 """
@@ -52,6 +58,9 @@ REMEMBER_ANSWERED = 16
 WATCHDOG_VALVE_OPEN = "watchdog_with_a_valve_open"
 ANSWERED_ALREADY = "counter_already_answered"
 NOT_AWAITED = "counter_not_awaited"
+SECOND_IN_PERIOD = "second_command_in_the_period"
+#: The reply contracts (``hil.protocol.mapping.REPLY_CONTRACTS``).
+CONTRACTS = ("echo", "any", "event")
 
 
 class ReplyPairing:
@@ -89,7 +98,13 @@ class ReplyPairing:
         gone: Callable[[], str | None] | None = None,
         on_never_answered: Callable[[str | None], None] | None = None,
         seen_by: str = "",
+        contract: str = "echo",
     ):
+        if contract not in CONTRACTS:
+            raise ValueError(f"reply contract must be one of {CONTRACTS}, got {contract!r}")
+        self.contract = contract
+        #: The counter of the frame the last reply answered.
+        self.last_answered: int | None = None
         self.builder = builder
         self.dead_after_missed = dead_after_missed
         # Plain tuples: one is made per sample in the real-time loop.
@@ -114,7 +129,11 @@ class ReplyPairing:
 
     def sent(self, counter: int, row: TraceRow, *, sent_s: float, k: int = 0) -> None:
         """The LoadCell frame with ``counter`` left (or was seen) at ``sent_s`` for sample ``k``;
-        ``row`` is its sample as it reads if no reply comes."""
+        ``row`` is its sample as it reads if no reply comes. Under the ``event`` contract no
+        reply is awaited: the row is finished at once."""
+        if self.contract == "event":
+            self._on_missed(row)
+            return
         self.pending[counter] = (k, sent_s, row)
 
     def reply(
@@ -136,6 +155,13 @@ class ReplyPairing:
             else:
                 self.watchdog_closes += 1
             return None
+        if self.contract == "event":
+            return None  # no reply contract: a command answers nothing and breaks nothing
+        if self.contract == "any":
+            if not self.pending:  # the frame of this period is answered already
+                self._unsolicited(SECOND_IN_PERIOD, event)
+                return None
+            counter = next(reversed(self.pending))
         pending = self.pending.pop(counter, None)
         if pending is None:
             if counter in self._expired:
@@ -146,6 +172,7 @@ class ReplyPairing:
                                   event)
             return None
         self.answered += 1
+        self.last_answered = counter
         self.consecutive_missed = 0
         answered = self._answered
         answered[counter] = None
