@@ -358,6 +358,20 @@ def verify_files(folder: Path, report: dict[str, Any]) -> None:
                 "changed since; this folder cannot be judged", source=str(path))
 
 
+def _codec_of(report: dict | None) -> Codec | None:
+    """The codec of the DBC and mapping a run spoke (``report.json``'s ``protocol``), None for
+    the repository's own or when the files are no longer there."""
+    protocol = (report or {}).get("protocol")
+    if not isinstance(protocol, dict):
+        return None
+    dbc, mapping = protocol.get("dbc"), protocol.get("mapping")
+    if not (isinstance(dbc, str) and isinstance(mapping, str)):
+        return None
+    if not (Path(dbc).is_file() and Path(mapping).is_file()):
+        return None
+    return load_codec(dbc, mapping)
+
+
 def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     """Rebuild the record of the run in ``folder`` (``trace.csv``, ``report.json``, bus log).
 
@@ -387,6 +401,8 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     if named and (folder / named).is_file():
         log = folder / named  # the report says which log is the run's
     section = (report or {}).get("record")
+    if codec is None:
+        codec = _codec_of(report)
     rows = read_trace(trace)
     if not rows and not incomplete:  # a run killed before its first sample is incomplete
         raise ConfigError("holds no sample (only its header); expected at least one row",
@@ -449,6 +465,9 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                              f"{scenario_s:g} s need {expected}: the record is cut short")
             incomplete = True
     record = builder.build(None if incomplete else duration_s)
+    not_judged = section.get("not_judged") if isinstance(section, dict) else None
+    if isinstance(not_judged, dict):
+        record.not_judged = {str(k): str(v) for k, v in not_judged.items()}
     return RecordedRun(
         source=folder, record=record,
         limits=dict(section.get("limits") or (report or {}).get("limits") or {}),

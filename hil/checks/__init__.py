@@ -120,6 +120,9 @@ def evaluate(
     out += bus.measure_provenance(record, lim)
     if rejected is not None:
         out += bus.measure(rejected)
+    if record.not_judged:
+        out = [Measurement.unjudged(m.name, m.unit, m.limit, record.not_judged[m.name])
+               if m.name in record.not_judged else m for m in out]
     return out
 
 
@@ -127,7 +130,8 @@ def verdict(
     measurements: list[Measurement], *, aborted: bool = False, incomplete: bool = False
 ) -> Verdict:
     """Aborted if cut short by the user; incomplete if the record does not cover the scenario
-    (a run that was killed); inconclusive if the bench was late; else pass or fail."""
+    (a run that was killed); inconclusive if the bench was late, or if no check could be
+    judged at all (checks not judged never pass a run by themselves); else pass or fail."""
     if aborted:
         return Verdict.ABORTED
     if incomplete:
@@ -135,4 +139,9 @@ def verdict(
     failed = {m.name for m in measurements if m.outcome is Outcome.FAIL}
     if BENCH_SELF_CHECK in failed:
         return Verdict.INCONCLUSIVE
-    return Verdict.FAIL if failed else Verdict.PASS
+    if failed:
+        return Verdict.FAIL
+    # The bench's own schedule check judges the bench, not the controller.
+    if not any(m.judged and m.name != BENCH_SELF_CHECK for m in measurements):
+        return Verdict.INCONCLUSIVE
+    return Verdict.PASS

@@ -105,9 +105,21 @@ class Measurement:
         return cls(name, float(value), unit, limit, outcome_of(value, limit), at_s, detail,
                    dict(extra))
 
+    @classmethod
+    def unjudged(cls, name: str, unit: str, limit: Limit | None, why: str) -> Measurement:
+        """A check that could not be judged: no value (NaN), outcome INFO, ``why`` its detail.
+        It never fails a run, and never passes one either (:attr:`judged` is False)."""
+        return cls(name, math.nan, unit, limit, Outcome.INFO, None, why)
+
     @property
     def passed(self) -> bool:
         return self.outcome is not Outcome.FAIL
+
+    @property
+    def judged(self) -> bool:
+        """Whether a limit judged it (pass or fail): not information, not a check that could
+        not be judged."""
+        return self.outcome is not Outcome.INFO
 
     def summary(self) -> str:
         """One line: ``name = value unit (limit ...) PASS``, with when and why if it failed."""

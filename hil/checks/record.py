@@ -61,6 +61,9 @@ class RunRecord:
     unsolicited_commands: dict[str, int] | None = field(default_factory=dict)
     valve_unsolicited: np.ndarray | None = None
     controller_failures: list[tuple[float, str]] = field(default_factory=list)
+    #: check name -> why the controller's protocol does not let it be judged (no echo counter,
+    #: no heartbeat: ``hil.protocol.contract``); those checks are reported unjudged.
+    not_judged: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.valve_unsolicited is None:

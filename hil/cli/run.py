@@ -56,6 +56,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         "default: in-process virtual bus (stub) or python-can's configuration. "
                         + multicast.BUS_HELP)
     parser.add_argument("--seed", type=seed, default=0, help="load-cell noise seed")
+    parser.add_argument("--dbc", metavar="FILE",
+                        help="the controller's DBC (default: fixtures/vbs.dbc)")
+    parser.add_argument("--mapping", metavar="FILE",
+                        help="TOML mapping of the bench's roles onto the DBC's messages and "
+                        "signals (default: fixtures/vbs.toml; docs/protocol.md)")
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="cut the scenario short after S seconds (at most a week)")
     parser.add_argument("--plant", metavar="PROFILE", help="plant profile over the scenario's")
@@ -93,6 +98,8 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
         bus_log=getattr(args, "bus_log", "bus.blf"),
         controller_latency_s=args.latency_ms / 1000.0,
         plant=args.plant,
+        dbc=getattr(args, "dbc", None),
+        mapping=getattr(args, "mapping", None),
     )
 
 

@@ -131,7 +131,8 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
         base = RunOptions(
             scenario=scenario, controller=kind, deadband_lbf=deadband_lbf,
             fast=session.options.fast, bus=session.bus_for(item), seed=run_seed,
-            duration_s=duration_s, plant=plant, **options)
+            duration_s=duration_s, plant=plant,
+            **{"dbc": session.options.dbc, "mapping": session.options.mapping, **options})
         loaded, deadband = prepare(base)
         bench_limits = item.config.hook.pytest_hil_limits(
             item=item, scenario=loaded.name, controller=kind, deadband_lbf=deadband) or {}
@@ -231,7 +232,9 @@ def hil_link(request: pytest.FixtureRequest) -> Iterator[Callable[..., HilLink]]
         spec = session.bus_for(item)
         own = contextlib.ExitStack()
         own.enter_context(_bench(session, item, spec, kind))
-        codec = load_codec()
+        codec = load_codec(session.options.dbc, session.options.mapping)
+        settings = dataclasses.replace(settings, dbc=str(codec.path),
+                                       mapping=str(codec.mapping_path))
         try:
             bus, controller_under_test, used = open_bench_bus(spec, kind, settings, codec)
         except BaseException:

@@ -97,6 +97,8 @@ class HilOptions:
         out: where every test's artefacts are kept, or None (each test's ``tmp_path``).
         dashboard: show the live dashboard during runs.
         lock_timeout_s: how long to wait for a shared interface another session holds.
+        dbc, mapping: the controller's DBC and the mapping of the bench's roles onto it (None:
+            ``fixtures/vbs.dbc`` and ``fixtures/vbs.toml``).
     """
 
     bus: str | None = None
@@ -106,6 +108,8 @@ class HilOptions:
     out: Path | None = None
     dashboard: bool = False
     lock_timeout_s: float = DEFAULT_TIMEOUT_S
+    dbc: Path | None = None
+    mapping: Path | None = None
 
     @property
     def fast(self) -> bool:
@@ -158,6 +162,17 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         f"session holds before it errors naming the holder (default {DEFAULT_TIMEOUT_S:g}; "
         "ini: hil_lock_timeout)")
 
+    group.addoption(
+        "--hil-dbc", dest="hil_dbc", type=Path, default=None, metavar="FILE",
+        help="the controller's DBC (default: fixtures/vbs.dbc; ini: hil_dbc)")
+    group.addoption(
+        "--hil-mapping", dest="hil_mapping", type=Path, default=None, metavar="FILE",
+        help="TOML mapping of the bench's roles onto the DBC (default: fixtures/vbs.toml; "
+        "ini: hil_mapping)")
+    parser.addini("hil_dbc", "vbs-hil: the controller's DBC (see --hil-dbc)", default="")
+    parser.addini("hil_mapping", "vbs-hil: the mapping onto the DBC (see --hil-mapping)",
+                  default="")
+
     parser.addini("hil_bus", "vbs-hil: bench bus spec (see --hil-bus)", default="")
     parser.addini("hil_controller", "vbs-hil: controller under test (see --hil-controller)",
                   default="")
@@ -205,5 +220,20 @@ def resolve_options(config: pytest.Config) -> HilOptions:
     lock_timeout_s = config.getoption("hil_lock_timeout")
     if lock_timeout_s is None:
         lock_timeout_s = parse_lock_timeout(ini("hil_lock_timeout") or str(DEFAULT_TIMEOUT_S))
+    protocol = {}
+    for name in ("dbc", "mapping"):
+        value = config.getoption(f"hil_{name}")
+        if value is None and ini(f"hil_{name}"):
+            base = config.inipath.parent if config.inipath else config.rootpath
+            value = base / ini(f"hil_{name}")
+        protocol[name] = Path(value).absolute() if value is not None else None
+    if protocol["dbc"] is not None or protocol["mapping"] is not None:
+        from hil.errors import HilError
+        from hil.protocol import load_codec
+
+        try:  # once per session, before any test: a bad mapping is one usage error
+            load_codec(protocol["dbc"], protocol["mapping"])
+        except HilError as error:
+            raise pytest.UsageError(f"--hil-dbc / --hil-mapping: {error}") from None
     return HilOptions(bus=bus, controller=controller, clock=clock, seed=seed, out=out,
-                      dashboard=dashboard, lock_timeout_s=lock_timeout_s)
+                      dashboard=dashboard, lock_timeout_s=lock_timeout_s, **protocol)

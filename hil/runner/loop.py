@@ -42,6 +42,7 @@ from hil.protocol import (
     SetpointMode,
     ValveCmd,
 )
+from hil.protocol.contract import unjudged_checks
 from hil.runner.pairing import DEAD_AFTER_MISSED, ReplyPairing
 from hil.runner.realtime import sleep_until
 from hil.scenarios import Scenario
@@ -354,6 +355,7 @@ class ClosedLoop:
         self._settle_bus_failure(final=True)
         builder.final_cylinder_air_kg = run.state.cylinder_air_kg
         record = builder.build(None if aborted else self.scenario.duration_s)
+        record.not_judged = unjudged_checks(self.codec)
         return LoopResult(
             record=record,
             rejected=run.rejected,

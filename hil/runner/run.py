@@ -74,6 +74,8 @@ class RunOptions:
         limits: check name → bound, over the scenario's and the defaults.
         plant: a plant profile name or path over the scenario's.
         kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
+        dbc, mapping: the controller's DBC and the mapping of the bench's roles onto it
+            (default: ``fixtures/vbs.dbc`` and ``fixtures/vbs.toml``); a stub speaks them too.
     """
 
     scenario: str | Path | Scenario = "paper-step"
@@ -91,6 +93,8 @@ class RunOptions:
     plant: str | None = None
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
     kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
+    dbc: str | Path | None = None
+    mapping: str | Path | None = None
 
 
 @dataclass
@@ -166,7 +170,11 @@ def run_bench(
     profile = load_plant_profile(scenario.plant)
     model = PlantModel(profile, scenario.disturbances)
     sensor = LoadCell(profile.loadcell, np.random.default_rng(options.seed))
-    codec = load_codec()
+    codec = load_codec(options.dbc, options.mapping)
+    if codec.reply_contract == "event" and options.fast:
+        raise ConfigError(
+            f"{codec.mapping_path}: the reply contract is event (no reply per LoadCell): such a "
+            "controller runs in real time only; add --realtime", field="contract.reply")
     # Every setup error before a bus opens or a file is written (docs/reliability.md).
     try:
         check_run_fits(scenario, profile.loadcell.sample_rate_hz, deadband, codec)
@@ -184,7 +192,8 @@ def run_bench(
                           field="--latency-ms")
     settings = StubSettings(
         options.controller if options.controller != "external" else "kf", deadband,
-        options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s)
+        options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s,
+        dbc=str(codec.path), mapping=str(codec.mapping_path))
     limits = {**scenario.limit_overrides(), **options.limits}
     # Simulated time: bench and stub thread on one core (entered before the stub thread starts,
     # so that it inherits it).
@@ -292,6 +301,13 @@ def _remove_setup_files(recorder: Recorder, created: list[Path]) -> None:
             folder.rmdir()
 
 
+def _protocol(options: RunOptions) -> dict[str, Any]:
+    """What the bus spoke: the DBC, the mapping and its reply contract."""
+    codec = load_codec(options.dbc, options.mapping)
+    return {"dbc": str(codec.path), "mapping": str(codec.mapping_path),
+            "reply_contract": codec.reply_contract}
+
+
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for name in ("vbs-hil", "python-can", "cantools", "numpy"):
@@ -358,6 +374,7 @@ def build_report(
                 "late_replies": result.late_replies,
                 "own_frames_seen": result.own_frames_seen,
                 "watchdog_closes": result.watchdog_closes},
+        "protocol": _protocol(options),
         "seed": options.seed,
         "clock": "fast" if options.fast else "realtime",
         "controller_latency_s": options.controller_latency_s if options.fast else None,
@@ -383,6 +400,8 @@ def build_report(
             "unsolicited_valve_events": [int(i) for i in
                                          np.flatnonzero(record.valve_unsolicited)],
             "limits": limits,
+            # Only where the protocol leaves checks unjudged (no echo, no heartbeat).
+            **({"not_judged": dict(record.not_judged)} if record.not_judged else {}),
         },
         "controller_failures": [{"t_s": t, "how": how} for t, how in record.controller_failures],
         "checks": [m.to_dict() for m in measurements],
