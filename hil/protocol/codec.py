@@ -426,6 +426,20 @@ class Codec:
                 return f.low, f.high
         raise KeyError(f"{frame_type.__name__} has no field {field!r} in this mapping")
 
+    def signal_of(self, frame_type: type, field: str) -> str:
+        """The name of the DBC signal that carries a field."""
+        for f in self._spec_of(frame_type).fields:
+            if f.name == field:
+                return f.signal
+        raise KeyError(f"{frame_type.__name__} has no field {field!r} in this mapping")
+
+    def field_resolution(self, frame_type: type, field: str) -> float:
+        """One raw step of a field's signal, in the bench's unit (0.01 for ``Deadband_lbf``)."""
+        for f in self._spec_of(frame_type).fields:
+            if f.name == field:
+                return abs(f.scale)
+        raise KeyError(f"{frame_type.__name__} has no field {field!r} in this mapping")
+
     def uses_fast_path(self, frame_type: type) -> bool:
         """Whether the hand-written packer serves ``frame_type`` (else cantools does)."""
         return self._spec_of(frame_type).fast

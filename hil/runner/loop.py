@@ -234,6 +234,7 @@ class ClosedLoop:
         if self._sends_setpoint:
             self._own_ids[codec.frame_key(Setpoint)] = "Setpoint"
         self._counter_modulus = codec.counter_modulus(LoadCell)
+        self._setpoint_modulus = codec.counter_modulus(Setpoint) if self._sends_setpoint else 1
         self._hears_itself = hears_own_frames(bus)
 
     @property
@@ -309,7 +310,7 @@ class ClosedLoop:
                     # controller holds the new setpoint when the sample comes.
                     self._send(
                         Setpoint(sp, self.deadband_lbf, SetpointMode.REGULATE,
-                                 setpoint_counter & 0xFF), t)
+                                 setpoint_counter % self._setpoint_modulus), t)
                     setpoint_counter += 1
                     last_setpoint, last_setpoint_t = (sp, self.deadband_lbf), t
                 plant = run.state

@@ -155,23 +155,26 @@ def check_run_fits(scenario: Scenario, sample_rate_hz: float, deadband_lbf: floa
             f"{scenario.duration_s:g} s at {sample_rate_hz:g} Hz is {samples:,} samples; a run "
             f"records at most {MAX_SAMPLES:,} (about 0.5 kB of memory each): shorten it",
             field="duration_s", source=source)
-    if codec is not None:
-        from hil.protocol import Setpoint
+    from hil.protocol import Setpoint
 
+    if codec is not None and codec.has(Setpoint):
         sp_min, sp_max = codec.field_range(Setpoint, "setpoint_lbf")
-        db_min, db_max = codec.field_range(Setpoint, "deadband_lbf")
         program = scenario.setpoint
         values = ([v for _, v in program.steps] if program.kind == "steps"
                   else [program.low_lbf, program.high_lbf])
         for value in values:
             if not sp_min <= value <= sp_max:
                 raise ConfigError(
-                    f"setpoint {value:g} lbf is outside the DBC's Setpoint_lbf range "
+                    f"setpoint {value:g} lbf is outside the DBC's "
+                    f"{codec.signal_of(Setpoint, 'setpoint_lbf')} range "
                     f"[{sp_min:g}, {sp_max:g}] lbf", field="setpoint", source=source)
-        resolution = codec.message(Setpoint).get_signal_by_name("Deadband_lbf").scale
+    if codec is not None and codec.has(Setpoint, "deadband_lbf"):
+        db_min, db_max = codec.field_range(Setpoint, "deadband_lbf")
+        resolution = codec.field_resolution(Setpoint, "deadband_lbf")
         if not max(db_min, resolution) <= deadband_lbf <= db_max:
             raise ConfigError(
-                f"deadband {deadband_lbf:g} lbf is outside the DBC's Deadband_lbf range "
+                f"deadband {deadband_lbf:g} lbf is outside the DBC's "
+                f"{codec.signal_of(Setpoint, 'deadband_lbf')} range "
                 f"[{max(db_min, resolution):g}, {db_max:g}] lbf (its resolution is "
                 f"{resolution:g} lbf)", field="deadband_lbf", source=source)
     return samples
