@@ -200,13 +200,14 @@ def bus_events(
     the valves, and the first one); every decodable ControllerStatus is a heartbeat.
     """
     codec = codec or load_codec()
-    valve_id = codec.frame_id(ValveCmd)
-    status_id = codec.frame_id(ControllerStatus)
+    wanted = {codec.frame_key(ValveCmd)}
+    if codec.has(ControllerStatus):
+        wanted.add(codec.frame_key(ControllerStatus))
     events: list[tuple[float, bool, bool]] = []
     beats: list[float] = []
     valves = (False, False)
     for msg in log_messages(path, unclosed_ok=unclosed_ok):
-        if msg.arbitration_id not in (valve_id, status_id) or msg.is_extended_id \
+        if (msg.arbitration_id, msg.is_extended_id) not in wanted \
                 or msg.is_error_frame or msg.is_remote_frame:
             continue
         try:

@@ -156,11 +156,19 @@ def print_result(console: Console, result: RunResult) -> None:
         if m.name.startswith("estimate."):
             continue
         value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
-        style = {Outcome.PASS: "green", Outcome.FAIL: "bold red", Outcome.INFO: "dim"}[m.outcome]
-        table.add_row(m.name, value, str(m.limit or ""), f"[{style}]{m.outcome.value}[/]")
+        if m.name in result.loop.record.not_judged:
+            outcome = "[dim]not judged[/]"
+        else:
+            style = {Outcome.PASS: "green", Outcome.FAIL: "bold red",
+                     Outcome.INFO: "dim"}[m.outcome]
+            outcome = f"[{style}]{m.outcome.value}[/]"
+        table.add_row(m.name, value, str(m.limit or ""), outcome)
     console.print(table)
     for m in result.failures():
         console.print(f"[red]FAIL[/] {m.summary()}")
+    for why in sorted(set(result.loop.record.not_judged.values())):
+        names = sorted(n for n, w in result.loop.record.not_judged.items() if w == why)
+        console.print(f"[dim]not judged[/] {', '.join(names)}: {why}", highlight=False)
     colour = {"pass": "green", "fail": "red"}.get(result.verdict.value, "yellow")
     d = result.report["durations"]
     speed = d["speed_vs_real_time"]
