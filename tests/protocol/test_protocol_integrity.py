@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
+from pathlib import Path
+
 import can
 import pytest
 from hypothesis import given
@@ -19,7 +22,8 @@ from hil.protocol.integrity import (
     E2EProfile2,
     Field,
 )
-from tests.protocol.test_protocol_agreement import DATA
+
+DATA = Path(__file__).parent / "data"
 
 CHECK = b"123456789"
 
@@ -135,7 +139,7 @@ def test_e2e_mapping_sends_the_counter_and_checks_the_crc():
     frames = [codec.encode(ValveCmd(fill=False, vent=True, estimate_lbf=0.0)) for _ in range(17)]
     assert all(codec.decode(m).vent for m in frames)  # each passes its own E2E check
     counters = [m.data[1] & 0x0F for m in frames]
-    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:], strict=False))
+    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters))
     classic = can.Message(arbitration_id=msg.arbitration_id, is_extended_id=True,
                           data=bytes(msg.data[:8]))
     with pytest.raises(FrameError, match="expected a CAN FD data frame of 16 bytes"):
