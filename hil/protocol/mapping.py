@@ -488,7 +488,11 @@ def parse_mapping(data: dict, db, *, source: Path | None, dbc_path: Path) -> Pro
         ids[key] = group.table
         messages[group.frame] = mm
     valve = messages[ValveCmd]
-    if reply == "echo" and not any(b.role.key == "echo_counter" for b in valve.roles):
+    echoes = any(b.role.key == "echo_counter" for b in valve.roles)
+    if echoes and not any(b.role.key == "counter" for b in messages[LoadCell].roles):
+        raise _fail(source, "valve.echo_counter", "echoes a counter, but [loadcell] has none: "
+                    "map [loadcell] counter")
+    if reply == "echo" and not echoes:
         raise _fail(source, "contract.reply", "reply = \"echo\" needs [valve] echo_counter; "
                     "a controller that echoes no counter: reply = \"any\" or \"event\"")
     return ProtocolMap(source, dbc_path, reply, messages)

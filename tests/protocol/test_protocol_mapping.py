@@ -53,6 +53,7 @@ def test_a_missing_signal_names_it_and_lists_the_message(tmp_path):
     (('counter = "Counter"\nsaturated', 'counter = "Force_lbf"\nsaturated'),
      r"already plays force"),
     (('[status]', '[statuss]'), r"statuss: unknown table"),
+    (('counter = "Counter"\nsaturated', 'saturated'), r"echoes a counter, but \[loadcell\]"),
 ])
 def test_mistakes_are_named(tmp_path, change, match):
     old, new = change
