@@ -135,8 +135,11 @@ class _Packer:
         return bytearray(data)
 
     def unpack(self, data: bytes | bytearray) -> list | None:
-        decoded = self.message.decode(bytes(data[:self.length]), decode_choices=False,
-                                      scaling=False)
+        try:
+            decoded = self.message.decode(bytes(data[:self.length]), decode_choices=False,
+                                          scaling=False)
+        except Exception:  # cantools raises DecodeError (and others) for what it cannot read
+            return None  # a multiplexer value the DBC does not know: not the page mapped
         for name, value in self._constants.items():
             if decoded.get(name) != value:
                 return None  # another multiplexer page of the message

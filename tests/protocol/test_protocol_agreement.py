@@ -11,13 +11,22 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import can
 import cantools
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.paths import fixtures_dir
-from hil.protocol import ControllerStatus, LoadCell, Setpoint, ValveCmd, load_codec
+from hil.protocol import (
+    KINDS,
+    ControllerStatus,
+    FrameError,
+    LoadCell,
+    Setpoint,
+    ValveCmd,
+    load_codec,
+)
 from hil.protocol.codec import _FastPacker
 from hil.protocol.mapping import is_fast
 
@@ -135,3 +144,26 @@ def test_codec_gives_the_same_bytes_and_frames_as_cantools(dbc, mapping, data):
         if f.kind in ("float",):
             lbf = decoded[f.signal] * (f.scale / message.get_signal_by_name(f.signal).scale)
             assert math.isclose(getattr(back, f.name), lbf, rel_tol=1e-9, abs_tol=1e-9)
+
+
+def _random_frames(codec) -> st.SearchStrategy:
+    keys = [codec.frame_key(t) for t in (LoadCell, ValveCmd, Setpoint, ControllerStatus)
+            if codec.has(t)]
+    return st.builds(
+        lambda key, fd, data: can.Message(arbitration_id=key[0], is_extended_id=key[1],
+                                          is_fd=fd, data=data, check=False),
+        st.sampled_from(keys), st.booleans(),
+        st.one_of(st.binary(min_size=8, max_size=8), st.binary(min_size=16, max_size=16),
+                  st.binary(max_size=64)))
+
+
+@pytest.mark.parametrize(("dbc", "mapping"), PROTOCOLS, ids=[d.stem for d, _ in PROTOCOLS])
+@settings(max_examples=400)
+@given(data=st.data())
+def test_random_payloads_on_mapped_ids_decode_or_raise_a_frame_error(dbc, mapping, data):
+    codec = load_codec(dbc, mapping)
+    msg = data.draw(_random_frames(codec))
+    try:
+        codec.decode(msg)
+    except FrameError as error:
+        assert error.kind in KINDS
