@@ -551,8 +551,9 @@ class ClosedLoop:
             else:
                 run.rejected["unknown_id"] += 1
                 run.last_rejection = (
-                    f"{'extended' if msg.is_extended_id else 'standard'} ID "
-                    f"{msg.arbitration_id:#x} is not a frame the mapping reads")
+                    f"ID {msg.arbitration_id:#x} is "
+                    + ("an extended (29-bit) ID the mapping does not read" if msg.is_extended_id
+                       else "a standard (11-bit) ID the mapping does not read"))
             self._log(msg, run_t)
             return None
         try:
