@@ -34,6 +34,8 @@ Provenance (issue 13), written once for both users:
   no reply contract at all (real time only): every sample is finished as it is sent, with the
   valves in force, no reply is waited for or missed, and a command is only ever unsolicited as
   a watchdog close with a valve open.
+  Where the mapping has no mode signal (``mode`` None), a command closing both valves that
+  echoes a counter already answered is taken as that controller's watchdog close.
 - *A time-based dead rule.* :meth:`ReplyPairing._check_dead` is the only place the rule lives; it
   is given the sample time of the frame that just expired.
 """
@@ -163,6 +165,12 @@ class ReplyPairing:
                 return None
             counter = next(reversed(self.pending))
         pending = self.pending.pop(counter, None)
+        if pending is None and frame.mode is None and not (frame.fill or frame.vent) and (
+                counter in self._answered):
+            # A mapping without a mode signal cannot say WATCHDOG: a command closing both
+            # valves and echoing a counter already answered is taken as the watchdog close.
+            self.watchdog_closes += 1
+            return None
         if pending is None:
             if counter in self._expired:
                 self.late_replies += 1  # answered after the next frame left: already missed

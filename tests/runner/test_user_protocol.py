@@ -122,3 +122,59 @@ def test_alt_dbc_across_processes_over_udp_multicast(netns, tmp_path):
             # fixtures/vbs.dbc too, at a load of 11): this asserts the protocol, not the timing.
             assert checks["timing.missed_replies"]["value"] < 0.5 * report["samples"], (
                 done.stdout + done.stderr)
+
+
+def _pairing(contract: str):
+    from hil.checks.builder import RecordBuilder
+    from hil.runner.pairing import ReplyPairing
+
+    builder = RecordBuilder("realtime", 0.1, 2.0, 30.0)
+    finished: list = []
+    return ReplyPairing(builder, finished.append, contract=contract), builder, finished
+
+
+def _row(t_s: float):
+    from hil.trace import TraceRow
+
+    nan = float("nan")
+    return TraceRow(t_s=t_s, setpoint_lbf=30.0, deadband_lbf=1.25, force_true_lbf=30.0,
+                    force_measured_lbf=30.2, estimate_lbf=nan, fill=False, vent=False,
+                    off_bottom=False, wet_weight_lbf=60.0, cylinder_air_kg=2.0,
+                    air_per_buoyancy_kg_per_lbf=0.00086, latency_s=nan, schedule_error_s=0.0)
+
+
+def test_any_contract_pairs_the_first_command_of_the_period():
+    from hil.protocol import ValveCmd
+
+    pairing, builder, _ = _pairing("any")
+    pairing.sent(0, _row(0.0), sent_s=10.0, k=0)
+    row = pairing.reply(ValveCmd(fill=True, vent=False), 10.004)
+    assert row is not None and row.fill and abs(row.latency_s - 0.004) < 1e-9
+    assert pairing.reply(ValveCmd(fill=False, vent=False), 10.05) is None
+    assert builder.unsolicited_commands == {"second_command_in_the_period": 1}
+
+
+def test_event_contract_finishes_each_sample_and_awaits_nothing():
+    from hil.protocol import ValveCmd, ValveMode
+
+    pairing, builder, finished = _pairing("event")
+    pairing.sent(0, _row(0.0), sent_s=10.0, k=0)
+    assert len(finished) == 1 and not pairing.pending
+    assert pairing.reply(ValveCmd(fill=True, vent=False), 10.3) is None
+    assert pairing.reply(ValveCmd(fill=True, vent=False, mode=ValveMode.WATCHDOG), 10.4) is None
+    assert builder.unsolicited_commands == {"watchdog_with_a_valve_open": 1}
+    pairing.expire(None)
+    assert pairing.missed == 0
+
+
+def test_a_mode_less_close_echoing_an_answered_counter_is_the_watchdog_close():
+    from hil.protocol import ValveCmd
+
+    pairing, builder, _ = _pairing("echo")
+    pairing.sent(4, _row(0.0), sent_s=10.0, k=0)
+    assert pairing.reply(ValveCmd(fill=True, vent=False, echo_counter=4), 10.01) is not None
+    assert pairing.reply(ValveCmd(fill=False, vent=False, echo_counter=4), 10.6) is None
+    assert pairing.watchdog_closes == 1 and not builder.unsolicited_commands
+    # With a valve open it is no close: unsolicited.
+    assert pairing.reply(ValveCmd(fill=True, vent=False, echo_counter=4), 10.7) is None
+    assert builder.unsolicited_commands == {"counter_already_answered": 1}
