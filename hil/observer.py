@@ -38,6 +38,7 @@ from hil.protocol import (
     ValveCmd,
     load_codec,
 )
+from hil.protocol.contract import unjudged_checks
 from hil.runner.loop import LoopOptions, Snapshot
 from hil.runner.pairing import ReplyPairing
 from hil.scenarios import Scenario
@@ -104,12 +105,15 @@ class BusObserver(can.Listener):
         self.frames = 0
         self.before_setpoint = 0  # LoadCell frames before the first Setpoint: not judged
         self.controller_rejected: dict[str, int] = {}
-        self._ids = {self.codec.frame_id(t): t for t in (Setpoint, LoadCell, ValveCmd,
-                                                         ControllerStatus)}
+        # Frames told by (ID, extended), counters wrapping where the mapping's signal does.
+        self._ids = {self.codec.frame_key(t): t for t in (Setpoint, LoadCell, ValveCmd,
+                                                          ControllerStatus) if self.codec.has(t)}
+        self._modulus = self.codec.counter_modulus(LoadCell)
         self._t0: float | None = None
         self._t_last = 0.0
         self._setpoint: tuple[float, float] | None = None
-        self.pairing = ReplyPairing(self.builder, self._finish, seen_by=" (seen on the bus)")
+        self.pairing = ReplyPairing(self.builder, self._finish, seen_by=" (seen on the bus)",
+                                    contract=self.codec.reply_contract)
         self._valves = (False, False)
         self._fill_opens = self._vent_opens = 0
         self._last_row: TraceRow | None = None
@@ -172,8 +176,8 @@ class BusObserver(can.Listener):
         if msg.is_error_frame:
             self.rejected["error_frame"] += 1
             return
-        frame_type = self._ids.get(msg.arbitration_id)
-        if frame_type is None or msg.is_extended_id or msg.is_remote_frame:
+        frame_type = self._ids.get((msg.arbitration_id, msg.is_extended_id))
+        if frame_type is None or msg.is_remote_frame:
             self.rejected["unknown_id"] += 1
             return
         try:
@@ -228,7 +232,7 @@ class BusObserver(can.Listener):
         self._last_loadcell = (counter, t_s)
         if last is None:
             return 0.0
-        steps = (counter - last[0]) & 0xFF or 256
+        steps = (counter - last[0]) % self._modulus or self._modulus
         return abs(t_s - last[1] - steps * self.period_s)
 
     def _out_of_sequence(self, counter: int, t_s: float) -> bool:
@@ -240,7 +244,7 @@ class BusObserver(can.Listener):
         last = self._last_loadcell
         if last is None:
             return False
-        steps = (counter - last[0]) & 0xFF
+        steps = (counter - last[0]) % self._modulus
         if steps == 1 or t_s - last[1] > WATCHDOG_S:
             self._candidate = None
             return False
@@ -248,7 +252,8 @@ class BusObserver(can.Listener):
             self._candidate = None
             return False  # frames lost on the way, the same sender
         run = self._candidate
-        length = run[1] + 1 if run is not None and counter == (run[0] + 1) & 0xFF else 1
+        length = (run[1] + 1 if run is not None and counter == (run[0] + 1) % self._modulus
+                  else 1)
         self._candidate = (counter, length)
         if length >= RESYNC_AFTER:
             self._candidate = None
@@ -300,8 +305,11 @@ class BusObserver(can.Listener):
     # -- reading -------------------------------------------------------------------------------
 
     def record(self) -> RunRecord:
-        """The record so far (rows of LoadCell frames with a Setpoint known)."""
-        return self.builder.build(None)
+        """The record so far (rows of LoadCell frames with a Setpoint known), with the checks
+        the mapping's protocol leaves unjudged (:func:`hil.protocol.contract.unjudged_checks`)."""
+        record = self.builder.build(None)
+        record.not_judged = unjudged_checks(self.codec)
+        return record
 
     def elapsed_s(self) -> float:
         """Seconds since the first frame."""

@@ -67,6 +67,11 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     add_limit_argument(parser)
     parser.add_argument("--json", type=Path, metavar="FILE",
                         help="also write the checks and the verdict as JSON")
+    parser.add_argument("--dbc", metavar="FILE",
+                        help="the DBC the log speaks (default: a run folder's own, from its "
+                        "report.json, else fixtures/vbs.dbc)")
+    parser.add_argument("--mapping", metavar="FILE",
+                        help="the mapping of the bench's roles onto --dbc (docs/protocol.md)")
     parser.set_defaults(func=_run)
 
 
@@ -133,7 +138,12 @@ def _run(args: argparse.Namespace) -> int:
         console = Console(width=120)
     if args.json:
         writable_file(args.json, "--json")
-    run = load(args.path)
+    codec = None
+    if getattr(args, "dbc", None) or getattr(args, "mapping", None):
+        from hil.protocol import load_codec
+
+        codec = load_codec(args.dbc, args.mapping)
+    run = load(args.path, codec)
     if args.limit:
         run.limits = {**run.limits, **limits_from(args.limit)}
     measurements, outcome = run.judge()

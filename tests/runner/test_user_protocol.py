@@ -178,3 +178,17 @@ def test_a_mode_less_close_echoing_an_answered_counter_is_the_watchdog_close():
     # With a valve open it is no close: unsolicited.
     assert pairing.reply(ValveCmd(fill=True, vent=False, echo_counter=4), 10.7) is None
     assert builder.unsolicited_commands == {"counter_already_answered": 1}
+
+
+def test_hil_check_judges_a_bus_log_of_the_alt_dbc_through_its_mapping(tmp_path):
+    run_bench(RunOptions(scenario="paper-step", controller="kf", deadband_lbf=5.0,
+                         duration_s=60, out_dir=tmp_path / "run", **ALT))
+    log = str(tmp_path / "run" / "bus.blf")
+    base = [sys.executable, "-m", "hil", "check", log]
+    done = subprocess.run([*base, "--dbc", str(ALT["dbc"]), "--mapping", str(ALT["mapping"])],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "600 samples" in done.stdout
+    # Read as fixtures/vbs.dbc the log holds nothing to judge: an error, never a pass.
+    done = subprocess.run(base, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 3 and "nothing to judge" in done.stderr
