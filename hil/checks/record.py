@@ -72,6 +72,9 @@ class RunRecord:
     reading_invalid: np.ndarray | None = None
     #: The run's fault windows (:class:`hil.faults.FaultWindow`), empty for a healthy run.
     faults: tuple = ()
+    #: check name -> why the controller's protocol does not let it be judged (no echo counter,
+    #: no heartbeat: ``hil.protocol.contract``); those checks are reported unjudged.
+    not_judged: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = self.t_s.size

@@ -67,6 +67,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         "default: in-process virtual bus (stub) or python-can's configuration. "
                         + multicast.BUS_HELP)
     parser.add_argument("--seed", type=seed, default=0, help="load-cell noise seed")
+    parser.add_argument("--dbc", metavar="FILE",
+                        help="the controller's DBC (default: fixtures/vbs.dbc)")
+    parser.add_argument("--mapping", metavar="FILE",
+                        help="TOML mapping of the bench's roles onto the DBC's messages and "
+                        "signals (default: fixtures/vbs.toml; docs/protocol.md)")
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="cut the scenario short after S seconds (at most a week)")
     parser.add_argument("--plant", metavar="PROFILE", help="plant profile over the scenario's")
@@ -110,6 +115,8 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
         controller_latency_s=args.latency_ms / 1000.0,
         plant=args.plant,
         faults=FaultSchedule(tuple(getattr(args, "fault", None) or ())),
+        dbc=getattr(args, "dbc", None),
+        mapping=getattr(args, "mapping", None),
     )
 
 
@@ -166,12 +173,20 @@ def print_result(console: Console, result: RunResult) -> None:
         if m.name.startswith("estimate."):
             continue
         value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
-        style = {Outcome.PASS: "green", Outcome.FAIL: "bold red", Outcome.INFO: "dim"}[m.outcome]
-        shown = "n/a" if m.detail.startswith("not applicable") else m.outcome.value
-        table.add_row(m.name, value, str(m.limit or ""), f"[{style}]{shown}[/]")
+        if m.name in result.loop.record.not_judged:
+            outcome = "[dim]not judged[/]"
+        else:
+            style = {Outcome.PASS: "green", Outcome.FAIL: "bold red",
+                     Outcome.INFO: "dim"}[m.outcome]
+            shown = "n/a" if m.detail.startswith("not applicable") else m.outcome.value
+            outcome = f"[{style}]{shown}[/]"
+        table.add_row(m.name, value, str(m.limit or ""), outcome)
     console.print(table)
     for m in result.failures():
         console.print(f"[red]FAIL[/] {m.summary()}")
+    for why in sorted(set(result.loop.record.not_judged.values())):
+        names = sorted(n for n, w in result.loop.record.not_judged.items() if w == why)
+        console.print(f"[dim]not judged[/] {', '.join(names)}: {why}", highlight=False)
     colour = {"pass": "green", "fail": "red"}.get(result.verdict.value, "yellow")
     d = result.report["durations"]
     speed = d["speed_vs_real_time"]

@@ -12,7 +12,6 @@ A value the DBC cannot carry (``sensor.out_of_range`` beyond the signal's range)
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 
@@ -22,7 +21,6 @@ import numpy as np
 from hil.faults.catalogue import FaultKind, Param
 from hil.faults.schedule import FaultSchedule, FaultWindow
 from hil.protocol import Codec, FrameError, LoadCell
-from hil.protocol.crc import frame_crc
 from hil.sensors.loadcell import LoadCell as LoadCellSensor
 from hil.sensors.loadcell import LoadCellReading
 
@@ -182,29 +180,13 @@ def wrap_sensor(sensor: LoadCellSensor, schedule: FaultSchedule, seed: int,
 def encode_loadcell(codec: Codec, frame: LoadCell) -> tuple[can.Message, bool]:
     """The frame's message, and whether its force had to be packed raw: a force beyond the
     DBC's range (which the codec refuses) goes out as the raw integer its scale gives, clipped
-    to the signal's width (a sensor front end cannot send more bits than it has), with a good
-    CRC. With ``fixtures/vbs.dbc``, whose range spans the whole 24-bit signal, such a frame
-    carries the signal's largest value."""
+    to the signal's width (a sensor front end cannot send more bits than it has), with good
+    integrity bytes. With ``fixtures/vbs.dbc``, whose range spans the whole 24-bit signal, such
+    a frame carries the signal's largest value."""
     try:
         return codec.encode(frame), False
     except FrameError:
         low, high = codec.field_range(LoadCell, "force_lbf")
         if low <= frame.force_lbf <= high or math.isnan(frame.force_lbf):
             raise
-    signal = codec.message(LoadCell).get_signal_by_name("Force_lbf")
-    if signal.byte_order != "little_endian":  # pragma: no cover - the shipped DBCs are Intel
-        raise FrameError("range", "sensor.out_of_range needs a little-endian Force_lbf signal")
-    inside = min(max(frame.force_lbf, low), high)
-    msg = codec.encode(dataclasses.replace(frame, force_lbf=inside))
-    raw = round((frame.force_lbf - signal.offset) / signal.scale)
-    top = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
-    bottom = -(1 << (signal.length - 1)) if signal.is_signed else 0
-    raw = min(max(raw, bottom), top) & ((1 << signal.length) - 1)
-    word = int.from_bytes(msg.data[:7], "little")
-    mask = ((1 << signal.length) - 1) << signal.start
-    word = (word & ~mask) | (raw << signal.start)
-    body = word.to_bytes(7, "little")
-    data = bytearray(body)
-    data.append(frame_crc(msg.arbitration_id, body))
-    return can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False, dlc=len(data),
-                       data=data), True
+    return codec.encode(frame, beyond_range=True), True
