@@ -34,6 +34,9 @@ class TraceRow(NamedTuple):
     air_per_buoyancy_kg_per_lbf: float  #: air it takes for one lbf of buoyancy at this depth
     latency_s: float  #: LoadCell sent to its ValveCmd received, wall clock (NaN: missed)
     schedule_error_s: float  #: how late the LoadCell left against its deadline
+    #: the LoadCell went on the wire valid, in sequence and at its time (False: a bus fault
+    #: silenced, dropped, corrupted or reordered it; ``safety.watchdog_close_s`` reads it)
+    loadcell_sent_ok: bool = True
 
     def with_reply(
         self, estimate_lbf: float, fill: bool, vent: bool, latency_s: float

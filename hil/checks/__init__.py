@@ -10,7 +10,8 @@ doc, whether it needs the plant); the default limits derive from there, and the 
 module per family (:mod:`~hil.checks.timing`, :mod:`~hil.checks.controller`,
 :mod:`~hil.checks.stability_checks` for ``stability.*`` and ``estimate.*``,
 :mod:`~hil.checks.valves`, :mod:`~hil.checks.gas`, :mod:`~hil.checks.plant`,
-:mod:`~hil.checks.bus`), build each measurement from its spec.
+:mod:`~hil.checks.bus`, :mod:`~hil.checks.failsafe` for ``safety.watchdog_close_s``), build
+each measurement from its spec.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from hil.checks import bus, controller, gas, plant, stability_checks, timing, valves
+from hil.checks import bus, controller, failsafe, gas, plant, stability_checks, timing, valves
 from hil.checks.measurement import Limit, Measurement, Outcome, at_least, at_most
 from hil.checks.record import RunRecord
 from hil.checks.specs import RUN_DEADBAND, SPECS, CheckSpec, FollowsDeadband, limit_bound
@@ -117,6 +118,7 @@ def evaluate(
     out += valves.measure(record, lim)
     out += gas.measure(record, lim)
     out += plant.measure(record, lim)
+    out += failsafe.measure(record, lim)
     out += bus.measure_provenance(record, lim)
     if rejected is not None:
         out += bus.measure(rejected)

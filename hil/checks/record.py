@@ -21,7 +21,9 @@ class RunRecord:
     ``fill``/``vent`` (valve states in force at the sample), ``off_bottom``, ``wet_weight_lbf``,
     ``cylinder_air_kg``, ``air_per_buoyancy_kg_per_lbf`` (what 1 lbf of buoyancy costs in air at
     that depth), ``latency_s`` (LoadCell sent → its ValveCmd received, NaN if missed),
-    ``schedule_error_s`` (how late the bench sent the frame; 0 on a simulated clock).
+    ``schedule_error_s`` (how late the bench sent the frame; 0 on a simulated clock),
+    ``loadcell_sent_ok`` (the LoadCell went on the wire valid, in sequence and at its time; all
+    True without bus faults).
 
     Events: ``valve_t_s``/``valve_fill``/``valve_vent`` (every command applied, at the time it
     took effect), ``valve_unsolicited`` (beside them: the event was made by a ValveCmd that
@@ -61,8 +63,11 @@ class RunRecord:
     unsolicited_commands: dict[str, int] | None = field(default_factory=dict)
     valve_unsolicited: np.ndarray | None = None
     controller_failures: list[tuple[float, str]] = field(default_factory=list)
+    loadcell_sent_ok: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.loadcell_sent_ok is None:
+            self.loadcell_sent_ok = np.ones(self.t_s.size, dtype=bool)
         if self.valve_unsolicited is None:
             self.valve_unsolicited = np.zeros(self.valve_t_s.size, dtype=bool)
 

@@ -159,6 +159,10 @@ _SPECS: tuple[CheckSpec, ...] = (
               "air left in the supply", needs_plant=_CYLINDER_AIR),
     CheckSpec("plant.off_bottom_s", "s", at_most(0.0),
               "time the vehicle spent lifted off the seabed", needs_plant="the plant state"),
+    CheckSpec("safety.watchdog_close_s", "s", at_most(0.6),
+              "for every stretch longer than the watchdog (0.5 s) without a valid LoadCell on "
+              "the wire (bus.silence, drops, bad CRCs, rejected counters): last valid LoadCell "
+              "→ both valves commanded closed, to stay so"),
     CheckSpec("bus.foreign_frames", "count", at_most(0),
               "frames on the bench's own IDs (LoadCell, Setpoint) that the bench did not send: "
               "another sender on the bus"),

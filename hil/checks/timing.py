@@ -38,13 +38,17 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
     latency = record.latency_s[~np.isnan(record.latency_s)]
     p99 = float(np.percentile(latency, 99)) * 1e3 if latency.size else math.nan
     worst = int(np.nanargmax(record.latency_s)) if latency.size else None
-    missed = np.isnan(record.latency_s)
+    # A LoadCell a bus fault kept off the wire, or sent corrupted, is owed no reply.
+    missed = np.isnan(record.latency_s) & record.loadcell_sent_ok
+    off_wire = int(record.samples - record.loadcell_sent_ok.sum())
     out = [
         _LATENCY.judge(p99, lim, at_s=None if worst is None else float(record.t_s[worst]),
                        detail="LoadCell sent → its ValveCmd received"),
         _MISSED.judge(int(missed.sum()), lim, at_s=first_time(record, missed),
                       detail="LoadCell frames that got no ValveCmd echoing their counter"
-                      + _foreign_note(record)),
+                      + _foreign_note(record)
+                      + (f" ({off_wire} that a bus fault kept off the wire or corrupted are "
+                         "owed none)" if off_wire else "")),
         _MISMATCHES.judge(record.counter_mismatches, lim,
                           detail="ValveCmd frames echoing a counter the bench was not waiting "
                           "for"),

@@ -163,6 +163,8 @@ class _Run:
     recv_errors: ErrorStreak = field(default_factory=ErrorStreak)
     send_errors: ErrorStreak = field(default_factory=ErrorStreak)
     bus_failure: tuple[float, str] | None = None  # (t_s, what) until it is known who failed
+    # (run time, wall time) of the last LoadCell that went out valid (bus faults only).
+    wire_anchor: tuple[float, float] = (0.0, 0.0)
 
 
 class ClosedLoop:
@@ -269,7 +271,10 @@ class ClosedLoop:
         last_setpoint_t = -math.inf
         aborted = False
         wall_start = time.perf_counter()
-        self._run = run = _Run(builder, pairing, state, t0=wall_start)
+        self._run = run = _Run(builder, pairing, state, t0=wall_start,
+                               wire_anchor=(0.0, wall_start))
+        # A bus-fault seam (hil.faults.bus) says which LoadCell frames went out valid.
+        went_out = getattr(self.bus, "loadcell_went_out", None)
         nan = math.nan
         try:
             for k in range(samples):
@@ -328,6 +333,11 @@ class ClosedLoop:
                     latency_s=nan,
                     schedule_error_s=0.0 if opts.fast else sent_wall - deadline,
                 )
+                if went_out is not None:
+                    if not went_out(frame):
+                        self._off_the_wire(row, t)
+                        continue
+                    run.wire_anchor = (t, sent_wall)
                 pairing.sent(counter, row, sent_s=sent_wall, k=k)
                 if opts.fast:
                     self._await_reply(counter)
@@ -578,6 +588,17 @@ class ClosedLoop:
         msg.is_rx = True
         msg.channel = LOG_CHANNEL
         self.on_frame(msg)
+
+    def _off_the_wire(self, row: TraceRow, t_s: float) -> None:
+        """A bus fault kept the sample's LoadCell off the wire, or sent it corrupted or out of
+        sequence: no reply is due (a controller must not answer it). In fast mode the sample
+        takes its wall-clock time, counted from the last frame that went out valid, so that a
+        controller's watchdog, which runs on its own wall clock, sees the silence as long as
+        the run says it is; whatever it sends meanwhile is taken at the sample's time."""
+        self._finish(row._replace(loadcell_sent_ok=False))
+        if self.options.fast:
+            anchor_t, anchor_wall = self._run.wire_anchor
+            self._receive_until(anchor_wall + (t_s - anchor_t) + self.period_s)
 
     def _await_reply(self, counter: int) -> None:
         """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""

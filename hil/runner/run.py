@@ -28,6 +28,7 @@ from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_
 from hil.bus.open import parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
+from hil.faults.bus import check_seams, with_faults
 from hil.faults.schedule import FaultSchedule
 from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
@@ -182,6 +183,8 @@ def run_bench(
     check_bus_log_name(options.bus_log)
     if options.bus not in (None, SLCAN_PTY):
         parse_bus_spec(options.bus)
+    if options.faults:
+        check_seams(options.faults, options.bus, options.controller, fast=options.fast)
     if not 0 <= options.controller_latency_s <= 1.0:
         raise ConfigError(f"got {options.controller_latency_s * 1e3:g} ms; expected 0 to 1000 ms",
                           field="--latency-ms")
@@ -223,6 +226,10 @@ def _run(
             _remove_setup_files(recorder, created)  # a run that never started leaves nothing
         raise
     scheduling: list[str] = []
+    on_frame = recorder.on_frame if recorder else None
+    if options.faults.of("bus.", "controller."):  # only then: a run without talks to the bus
+        bus, on_frame = with_faults(bus, options.faults, codec, controller, seed=options.seed,
+                                    fast=options.fast, log=on_frame)
     try:
         loop = ClosedLoop(
             scenario, model, sensor, bus, codec,
@@ -230,7 +237,7 @@ def _run(
             options=LoopOptions(fast=options.fast,
                                 controller_latency_s=options.controller_latency_s,
                                 reply_timeout_s=options.reply_timeout_s),
-            on_frame=recorder.on_frame if recorder else None,
+            on_frame=on_frame,
             on_sample=recorder.on_sample if recorder else None,
             controller_gone=controller.gone,
         )
@@ -261,6 +268,8 @@ def _run(
     report = build_report(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
         result, scheduling, limits)
+    if hasattr(bus, "fault_counts"):
+        report["bus"]["faults"] = bus.fault_counts()
     if recorder is not None:
         report["files"] = recorder.digests()
         if recorder.write_error is None:

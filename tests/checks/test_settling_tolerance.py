@@ -25,6 +25,7 @@ from hil.checks.stability import (
 )
 from hil.runner.run import RunOptions, run_bench
 from hil.sensors.noise import calibrate_ar1, ma_variance_ratio
+from hil.trace import TraceRow
 
 T = 0.1
 SIGMA = 2.19  # the paper's load cell, Fig. 2
@@ -38,8 +39,8 @@ def record(true, measured=None, deadband=2.5):
     sp = np.where(np.arange(true.size) < 100, 45.0, 15.0)
     builder = RecordBuilder("fast", T, 2.0, 30.0)
     for k in range(true.size):
-        builder.add_row((k * T, sp[k], deadband, true[k], measured[k], measured[k], False, False,
-                         False, 60.0, 2.0, 0.000855, 1e-3, 0.0))
+        builder.add_row(TraceRow(k * T, sp[k], deadband, true[k], measured[k], measured[k],
+                                 False, False, False, 60.0, 2.0, 0.000855, 1e-3, 0.0))
     builder.heartbeats.extend(k * T for k in range(0, true.size, 10))
     return builder.build(true.size * T)
 

@@ -17,7 +17,8 @@ from hil.trace import BOOL_COLUMNS, COLUMNS, INDEX, TraceRow
 
 def test_trace_row_fields_are_the_columns_and_the_csv_header(tmp_path):
     assert TraceRow._fields == COLUMNS == BUILDER_COLUMNS
-    assert BOOL_COLUMNS == BUILDER_BOOL_COLUMNS == {"fill", "vent", "off_bottom"}
+    assert BOOL_COLUMNS == BUILDER_BOOL_COLUMNS == {"fill", "vent", "off_bottom",
+                                                      "loadcell_sent_ok"}
     assert [INDEX[name] for name in COLUMNS] == list(range(len(COLUMNS)))
     result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=3.0,
                                   out_dir=tmp_path / "run"))
