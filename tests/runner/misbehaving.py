@@ -190,3 +190,27 @@ class SecondLoadCell(MisbehavingNode):
         self.sent += 1
         counter = (frame.counter + 128) & 0xFF if self.counter is None else self.counter
         return [LoadCell(frame.force_lbf + 5.0, counter, False, False, False)]
+
+
+class IgnoresWatchdog(MisbehavingNode):
+    """Keeps the fill valve open on every frame and has no watchdog: when LoadCell frames stop,
+    the valve stays open (the fail-safe the bench must catch)."""
+
+    def answer(self, frame):
+        return [ValveCmd(True, False, ValveMode.REGULATE, frame.counter, frame.force_lbf)]
+
+
+class Credulous(MisbehavingNode):
+    """Answers every frame on the LoadCell ID, echoing byte 3 (the counter), whatever its CRC,
+    length or sequence: it answers duplicates, stale, skipped and corrupted frames."""
+
+    def _main(self) -> None:
+        loadcell_id = self.codec.frame_id(LoadCell)
+        while not self._stop.is_set():
+            msg = self.bus.recv(timeout=0.05)
+            if msg is None or msg.arbitration_id != loadcell_id or len(msg.data) < 4:
+                continue
+            if self.frames % 10 == 0:
+                self.send(ControllerStatus(ControllerState.RUN, counter=self.frames & 0xFF))
+            self.send(ValveCmd(False, False, ValveMode.REGULATE, msg.data[3], 0.0))
+            self.frames += 1
