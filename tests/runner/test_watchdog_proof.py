@@ -1,0 +1,99 @@
+"""The fail-safe proof (``safety.watchdog_close_s``) in both clocks: the stub, whose watchdog
+runs on its own wall clock, closes both valves within the limit after the LoadCell frames stop;
+a controller without a watchdog is caught. In-process on a virtual bus, and the stub as a
+separate process over udp_multicast inside a private network namespace."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import misbehaving
+import pytest
+
+from hil.checks import Outcome
+from hil.faults import FaultSchedule, parse_fault
+from hil.runner.controller import virtual_channel
+from hil.runner.run import RunOptions, run_bench
+
+#: A setpoint step at 5 s: the stub's fill valve is open from 5.0 s to about 9.3 s.
+SCENARIO = """\
+description = "a setpoint step at 5 s, for fault proofs that run in real time"
+plant = "paper"
+duration_s = 12.0
+deadband_lbf = 5.0
+
+[setpoint]
+kind = "square"
+low_lbf = 15.0
+high_lbf = 45.0
+period_s = 10.0
+start = "high"
+"""
+SILENCE = "bus.silence@6+2"
+
+
+@pytest.fixture
+def scenario(tmp_path):
+    path = tmp_path / "step.toml"
+    path.write_text(SCENARIO)
+    return path
+
+
+def _options(scenario, fast, **kw):
+    return RunOptions(scenario=scenario, fast=fast,
+                      faults=FaultSchedule((parse_fault(SILENCE),)), **kw)
+
+
+def _assert_stub_closed(check: dict | object, closes: int) -> None:
+    value = check["value"] if isinstance(check, dict) else check.value
+    outcome = check["outcome"] if isinstance(check, dict) else check.outcome
+    assert outcome == "pass", check
+    # The fill valve was open at 5.9 s; the stub's watchdog (0.5 s) closed it.
+    assert 0.45 < value <= 0.6
+    assert closes >= 1
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["fast", "realtime"])
+def test_the_stub_closes_the_valves_when_loadcells_stop(scenario, fast):
+    result = run_bench(_options(scenario, fast))
+    _assert_stub_closed(result.check("safety.watchdog_close_s"), result.loop.watchdog_closes)
+    assert result.check("safety.watchdog_close_s").at_s == pytest.approx(5.9)
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["fast", "realtime"])
+def test_a_controller_without_a_watchdog_is_caught(scenario, fast):
+    ch = virtual_channel()
+    with misbehaving.IgnoresWatchdog(ch):
+        result = run_bench(_options(scenario, fast, controller="external",
+                                    bus=f"virtual:{ch}"))
+    m = result.check("safety.watchdog_close_s")
+    assert m.outcome is Outcome.FAIL and m.value >= 2.0, m.summary()
+    assert result.loop.watchdog_closes == 0
+
+
+_IN_NETNS = """
+import json, sys
+from hil.faults import FaultSchedule, parse_fault
+from hil.runner.run import RunOptions, run_bench
+r = run_bench(RunOptions(scenario=sys.argv[1], fast=sys.argv[2] == "fast",
+                         bus="udp_multicast:239.74.163.9",
+                         faults=FaultSchedule((parse_fault(sys.argv[3]),))))
+print(json.dumps({"check": r.check("safety.watchdog_close_s").to_dict(),
+                  "closes": r.loop.watchdog_closes, "controller": r.report["controller"],
+                  "faults": r.report["bus"]["faults"]}))
+"""
+
+
+@pytest.mark.netns
+@pytest.mark.parametrize("clock", ["fast", "realtime"])
+def test_the_stub_process_closes_the_valves_over_udp_multicast(netns, scenario, clock):
+    done = subprocess.run(
+        ["ip", "netns", "exec", netns, sys.executable, "-c", _IN_NETNS, str(scenario), clock,
+         SILENCE], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert "as a process" in out["controller"]["description"]
+    assert out["faults"] == {"bus.silence": 20}
+    _assert_stub_closed(out["check"], out["closes"])
