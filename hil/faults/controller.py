@@ -49,6 +49,11 @@ def check_controller_faults(schedule: FaultSchedule, bus_spec: str | None,
             raise ConfigError("the bench did not start an external controller and cannot "
                               "signal it; run the firmware stub (--controller kf or ma) as a "
                               f"process: {_PROCESS_BUSES}", source=where)
+        if window.kind == "controller.restart" and bus_spec == "slcan-pty":
+            raise ConfigError("with slcan-pty the stub is the adapter: a new process is a new "
+                              "pseudo-terminal the bench's bus is not on; restart it on a bus "
+                              "both outlive (udp_multicast:239.74.163.2 inside a private "
+                              "network namespace, or socketcan:vcan0)", source=where)
         if bus_spec is None or bus_spec.startswith("virtual"):
             raise ConfigError("on the in-process virtual bus the firmware stub is a thread of "
                               "the bench, which cannot be paused, killed or reset alone; run "
@@ -71,6 +76,8 @@ class ControllerFaults:
         self._paused = False
         self.counts: dict[str, int] = {}
         self.restarts: list[threading.Thread] = []
+        self._stop_process = controller.stop  # taken before the runner's stop is wrapped
+        self._run_over = threading.Event()
 
     def at(self, t_s: float) -> None:
         """The run has reached ``t_s``: start and end the windows due."""
@@ -115,8 +122,11 @@ class ControllerFaults:
     def _start_again(self) -> None:
         controller = self.controller
         with contextlib.suppress(Exception):
-            controller.stop()
+            self._stop_process()
             controller.start()
+        # The stub dies with the thread that started it (PR_SET_PDEATHSIG is per thread): this
+        # one lives until the run is over.
+        self._run_over.wait()
 
     def _end(self, w: FaultWindow) -> None:
         if w.kind == "controller.pause" and self._paused:
@@ -128,5 +138,6 @@ class ControllerFaults:
         if self._paused:
             self._signal(signal.SIGCONT)
             self._paused = False
+        self._run_over.set()
         for thread in self.restarts:
             thread.join(timeout=25)
