@@ -1,0 +1,63 @@
+"""The fail-safe proof over real SocketCAN: the bench plays ``bus.silence`` on ``socketcan:vcan0``
+against the firmware stub as a separate process, with the stub's documented watchdog (0.5 s)
+and the check's default limit (``safety.watchdog_close_s`` <= 0.6 s).
+
+In ``--fast`` the bench plays a silence in wall-clock time, so the stub's wall-clock watchdog
+sees it as long as the run says; the reply timeout is widened for the slow guest (its software
+emulation), never the watchdog or the limit.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from hil.faults import FaultSchedule, parse_fault
+from hil.runner.run import RunOptions, run_bench
+
+pytestmark = pytest.mark.vcan
+
+#: A setpoint step at 5 s: the stub fills from 5 s on, so the valve is open when the silence
+#: begins and the watchdog has something to close.
+SCENARIO = """\
+description = "a setpoint step at 5 s"
+plant = "paper"
+duration_s = 12.0
+deadband_lbf = 5.0
+
+[setpoint]
+kind = "square"
+low_lbf = 15.0
+high_lbf = 45.0
+period_s = 10.0
+start = "high"
+"""
+STARTUP_TIMEOUT_S = 180.0
+
+
+def test_the_stub_closes_the_valves_when_loadcells_stop_on_vcan(vcan_channel, tmp_path):
+    scenario = tmp_path / "step.toml"
+    scenario.write_text(SCENARIO)
+    stub = subprocess.Popen(
+        [sys.executable, "-m", "firmware_stub", "--bus", f"socketcan:{vcan_channel}",
+         "--controller", "kf", "--deadband", "5"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + STARTUP_TIMEOUT_S
+        line = ""
+        while not line.startswith("firmware-stub ready") and time.monotonic() < end:
+            line = stub.stdout.readline().decode(errors="replace")
+            assert line or stub.poll() is None, "the stub exited before it was ready"
+        result = run_bench(RunOptions(
+            scenario=scenario, controller="external", bus=f"socketcan:{vcan_channel}",
+            reply_timeout_s=0.45, faults=FaultSchedule((parse_fault("bus.silence@6+2"),))))
+    finally:
+        stub.terminate()
+        stub.wait(timeout=30)
+    assert result.report["bus"]["faults"] == {"bus.silence": 20}
+    m = result.check("safety.watchdog_close_s")
+    assert m.outcome.value == "pass", m.summary()
+    assert 0.45 < m.value <= 0.6 and result.loop.watchdog_closes >= 1
