@@ -167,7 +167,7 @@ class FaultBus(can.BusABC):
         self._delayed: deque[tuple[float, can.Message, bool]] = deque()
         self._now_s = 0.0  # the run time of the last frame sent (the current sample)
         self._wall_at_now = time.perf_counter()
-        self._went_out = True
+        self._went_out: int | None = None  # see loadcell_went_out
         self._last_seen: int | None = None  # the counter of the last well-formed LoadCell out
         self._tripped = False  # a watchdog close came since the last accepted LoadCell
         self._inbox: deque[can.Message] = deque()  # read ahead by _accepts, for recv
@@ -190,9 +190,10 @@ class FaultBus(can.BusABC):
         """Whether the wrapped bus loops the bench's frames back (:func:`hears_own_frames`)."""
         return hears_own_frames(self.inner)
 
-    def loadcell_went_out(self, msg: can.Message) -> bool:
-        """Whether the LoadCell ``msg`` just passed to :meth:`send` went on the wire valid, in
-        sequence and at its time (the trace's ``loadcell_sent_ok``)."""
+    def loadcell_went_out(self, msg: can.Message) -> int | None:
+        """The counter the LoadCell ``msg`` just passed to :meth:`send` went on the wire with
+        (the one a reply echoes; a counter fault changes it), or None if it did not go out
+        valid, in sequence and at its time (the trace's ``loadcell_sent_ok``)."""
         return self._went_out
 
     def received_only(self, log: Callable[[can.Message], None]) -> Callable[[can.Message], None]:
@@ -218,7 +219,6 @@ class FaultBus(can.BusABC):
         if msg.arbitration_id != self._loadcell_id or msg.is_extended_id:
             self._out(msg, t, timeout, loops=True)
             return
-        self._went_out = True
         out: list[can.Message] = [msg]
         delay_s = 0.0
         for i, w in enumerate(self.windows):
@@ -232,7 +232,7 @@ class FaultBus(can.BusABC):
             out.append(self._held)  # reorder: the held frame goes after its successor
             self._held = None
         accepted = [self._accepts(m, t) for m in out]
-        self._went_out = primary is not None and accepted[0]
+        self._went_out = accepted[0] if primary is not None else None
         known = True  # the loop knows the first copy of its own frame, and takes its echo
         for m in out:
             loops = known and m is msg
@@ -300,26 +300,26 @@ class FaultBus(can.BusABC):
                                          frame.sensor_fault, frame.motors_running))
         return [_copy(msg, data=bytes(new.data)), *out[1:]], delay_s
 
-    def _accepts(self, msg: can.Message, t_s: float) -> bool:
-        """Whether a controller keeping the contract (docs/protocol.md) accepts the LoadCell
-        ``msg`` going out now: well formed, and its counter follows the last well-formed one (a
-        stale or skipped counter is rejected and resynchronised on), or the controller has
-        tripped its watchdog since it last accepted one (it then takes any counter). A trip is
-        known by its Mode WATCHDOG ValveCmd; what came in is read first, so that a close already
-        on its way counts."""
+    def _accepts(self, msg: can.Message, t_s: float) -> int | None:
+        """The counter of the LoadCell ``msg`` going out now if a controller keeping the
+        contract (docs/protocol.md) accepts it, else None. It does if the frame is well formed
+        and its counter follows the last well-formed one (a stale or skipped counter is
+        rejected and resynchronised on), or if the controller tripped its watchdog since it
+        last accepted one (it then takes any counter). A trip is known by its Mode WATCHDOG
+        ValveCmd; what came in is read first, so that a close already on its way counts."""
         try:
             frame = self.codec.decode(msg)
         except FrameError:
-            return False
+            return None
         last = self._last_seen
         self._last_seen = frame.counter
         if last is None or frame.counter == (last + 1) & 0xFF:
             self._tripped = False
-            return True
+            return frame.counter
         self._take_waiting()
         ok = self._tripped
         self._tripped = False
-        return ok
+        return frame.counter if ok else None
 
     def _take_waiting(self) -> None:
         """Read what the bus holds now into the inbox :meth:`recv` hands out first."""

@@ -273,7 +273,8 @@ class ClosedLoop:
         wall_start = time.perf_counter()
         self._run = run = _Run(builder, pairing, state, t0=wall_start,
                                wire_anchor=(0.0, wall_start))
-        # A bus-fault seam (hil.faults.bus) says which LoadCell frames went out valid.
+        # A bus-fault seam (hil.faults.bus) says which LoadCell frames went out valid, and with
+        # which counter.
         went_out = getattr(self.bus, "loadcell_went_out", None)
         nan = math.nan
         try:
@@ -334,9 +335,12 @@ class ClosedLoop:
                     schedule_error_s=0.0 if opts.fast else sent_wall - deadline,
                 )
                 if went_out is not None:
-                    if not went_out(frame):
+                    # The counter it went out with (a counter fault changes it), or None.
+                    wire_counter = went_out(frame)
+                    if wire_counter is None:
                         self._off_the_wire(row, t)
                         continue
+                    counter = wire_counter
                     run.wire_anchor = (t, sent_wall)
                 pairing.sent(counter, row, sent_s=sent_wall, k=k)
                 if opts.fast:
@@ -594,11 +598,13 @@ class ClosedLoop:
         sequence: no reply is due (a controller must not answer it). In fast mode the sample
         takes its wall-clock time, counted from the last frame that went out valid, so that a
         controller's watchdog, which runs on its own wall clock, sees the silence as long as
-        the run says it is; whatever it sends meanwhile is taken at the sample's time."""
+        the run says it is; whatever it sends meanwhile is taken at the sample's time. The
+        frames after go half a period early, so that none goes out on the moment a watchdog
+        of whole periods trips (which would make the controller's answer a race)."""
         self._finish(row._replace(loadcell_sent_ok=False))
         if self.options.fast:
             anchor_t, anchor_wall = self._run.wire_anchor
-            self._receive_until(anchor_wall + (t_s - anchor_t) + self.period_s)
+            self._receive_until(anchor_wall + (t_s - anchor_t) + self.period_s / 2)
 
     def _await_reply(self, counter: int) -> None:
         """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""
