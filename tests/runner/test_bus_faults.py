@@ -203,3 +203,31 @@ def test_error_frames_are_refused_where_the_interface_cannot_send_them(tmp_path)
     with pytest.raises(ConfigError, match="cannot be played on virtual"):
         run(tmp_path, "bus.error_frames@1+1", fast=False)
     assert not (tmp_path / "run").exists()  # found before a bus opened or a file was written
+
+
+def test_a_faulted_run_judged_again_from_its_files_gives_the_same_fail_safe_figure(tmp_path):
+    from hil.checks import evaluate
+    from hil.recorded import load_run
+
+    result = run(tmp_path, f"bus.bad_crc@{FILLING_S}+3")
+    again = load_run(tmp_path / "run")
+    assert np.array_equal(again.record.loadcell_sent_ok, result.loop.record.loadcell_sent_ok)
+    m = {x.name: x for x in evaluate(again.record, again.limits)}["safety.watchdog_close_s"]
+    assert m.value == pytest.approx(result.check("safety.watchdog_close_s").value)
+
+
+def test_in_real_time_the_babbler_is_a_node_of_its_own_and_delays_are_on_the_wire(tmp_path):
+    result = run(tmp_path, "bus.babble@1+2:rate_hz=200,frame_id=80", "bus.delay@1+2:delay_ms=30",
+                 duration_s=4.0, fast=False)
+    counts = result.report["bus"]["faults"]
+    # Wall-clock paced: about 400 frames in 2 s, whatever the machine's load does to a few.
+    assert 300 <= counts["bus.babble"] <= 410
+    assert len(wire(tmp_path, 0, 4, frame_id=80)) == counts["bus.babble"]
+    assert counts["bus.delay"] == 20
+    rec = result.loop.record
+    window = in_window(result, 1, 3)
+    assert np.nanmedian(rec.latency_s[window]) >= 0.03
+    # Each delayed frame is logged at the run time it left, not the one it was due.
+    sent = wire(tmp_path, 1, 2.95)
+    assert len(sent) == 20
+    assert all(m.timestamp - round(m.timestamp, 1) >= 0.029 for m in sent)
