@@ -27,6 +27,7 @@ from hil.cli import main
 from hil.recorded import load
 from hil.runner.recorder import Recorder
 from hil.runner.run import RunOptions, run_bench
+from hil.trace import COLUMNS
 
 HIL = [sys.executable, "-m", "hil"]
 LOADCELL_ID = 0x100
@@ -218,7 +219,7 @@ def test_the_recorder_hands_samples_and_frames_to_the_os_on_its_interval(tmp_pat
     frame = can.Message(timestamp=0.0, arbitration_id=LOADCELL_ID, data=bytes(8),
                         is_extended_id=False)
     recorder.on_frame(frame)
-    recorder.on_sample((0.0,) + (1.0,) * 13)
+    recorder.on_sample((0.0,) + (1.0,) * (len(COLUMNS) - 1))
     # Read while the recorder is still open, as after a SIGKILL.
     assert len((tmp_path / "trace.csv").read_text().splitlines()) == 2
     assert [m.arbitration_id for m in can.LogReader(str(tmp_path / "bus.blf"))] == [LOADCELL_ID]
