@@ -44,6 +44,9 @@ class TraceRow(NamedTuple):
     #: The LoadCell frame carried a value the load cell cannot produce (outside its range or
     #: the DBC's), without the fault bit.
     reading_invalid: bool = False
+    #: the LoadCell went on the wire valid, in sequence and at its time (False: a bus fault
+    #: silenced, dropped, corrupted or reordered it; ``safety.watchdog_close_s`` reads it)
+    loadcell_sent_ok: bool = True
 
     def with_reply(
         self, estimate_lbf: float, fill: bool, vent: bool, latency_s: float

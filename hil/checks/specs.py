@@ -171,6 +171,10 @@ _SPECS: tuple[CheckSpec, ...] = (
               "how far the true force went beyond the band while a fault was active (a hold's "
               "approach before first entering the band, up to the settling limit, not counted)",
               needs_plant=_TRUE_FORCE),
+    CheckSpec("safety.watchdog_close_s", "s", at_most(0.6),
+              "for every stretch longer than the watchdog (0.5 s) without a valid LoadCell on "
+              "the wire (bus.silence, drops, bad CRCs, rejected counters): last valid LoadCell "
+              "→ both valves commanded closed, to stay so"),
     CheckSpec("bus.foreign_frames", "count", at_most(0),
               "frames on the bench's own IDs (LoadCell, Setpoint) that the bench did not send: "
               "another sender on the bus"),
