@@ -16,7 +16,7 @@ import os
 import platform
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -74,6 +74,8 @@ class RunOptions:
         limits: check name → bound, over the scenario's and the defaults.
         plant: a plant profile name or path over the scenario's.
         kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
+        overrides: study parameters by name (``fill_rate_factor``, ``noise_sigma_lbf``, ...:
+            :mod:`hil.study.parameters`), applied over the plant profile and these options.
     """
 
     scenario: str | Path | Scenario = "paper-step"
@@ -91,6 +93,7 @@ class RunOptions:
     plant: str | None = None
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
     kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
+    overrides: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -164,6 +167,11 @@ def run_bench(
     """
     scenario, deadband = prepare(options)
     profile = load_plant_profile(scenario.plant)
+    if options.overrides:  # a study's sampled parameters
+        from hil.study.parameters import apply_overrides
+
+        profile, options = apply_overrides(
+            profile, options, has_depth_profile=scenario.disturbances.has_depth_profile)
     model = PlantModel(profile, scenario.disturbances)
     sensor = LoadCell(profile.loadcell, np.random.default_rng(options.seed))
     codec = load_codec()
@@ -359,6 +367,7 @@ def build_report(
                 "own_frames_seen": result.own_frames_seen,
                 "watchdog_closes": result.watchdog_closes},
         "seed": options.seed,
+        "parameters": dict(sorted(options.overrides.items())),
         "clock": "fast" if options.fast else "realtime",
         "controller_latency_s": options.controller_latency_s if options.fast else None,
         "scheduling": scheduling,
