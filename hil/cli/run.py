@@ -62,6 +62,28 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--latency-ms", type=latency_ms, default=CONTROLLER_LATENCY_S * 1000.0,
                         help="fast mode: modelled controller latency, 0 to 1000 ms "
                         f"(default {CONTROLLER_LATENCY_S * 1000.0:g} ms)")
+    parser.add_argument("--param", type=_study_param, action="append", default=[],
+                        metavar="NAME=VALUE",
+                        help="a study parameter over the profile, e.g. fill_rate_factor=0.8 "
+                        "(repeatable; the names in docs/studies.md): how a study's case is "
+                        "run again on its own")
+
+
+def _study_param(text: str) -> tuple[str, float]:
+    from hil.errors import ConfigError
+    from hil.study.parameters import check_value
+
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = None
+    if not sep or number is None:
+        raise argparse.ArgumentTypeError(f"expected NAME=NUMBER, got {text!r}")
+    try:
+        return name.strip(), check_value(name.strip(), number)
+    except ConfigError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -93,6 +115,7 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
         bus_log=getattr(args, "bus_log", "bus.blf"),
         controller_latency_s=args.latency_ms / 1000.0,
         plant=args.plant,
+        overrides=dict(getattr(args, "param", None) or []),
     )
 
 

@@ -1,4 +1,10 @@
-"""``hil sweep``: the paper's table, every controller at every deadband over several seeds."""
+"""``hil sweep``: the paper's table, every controller at every deadband over several draws, and
+Monte-Carlo studies of it under uncertainty (``--study FILE``), on local processes or Dask.
+
+Exit codes: 0 done (and, on the nominal plant, the paper's table agrees), 1 a row disagrees with
+the paper, 3 usage or setup error, 130 interrupted (what finished is kept: ``--table``,
+``--json``).
+"""
 
 from __future__ import annotations
 
@@ -12,8 +18,10 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hil.cli import EXIT_ABORTED
 from hil.cli.argtypes import MAX_DEADBAND_LBF, bounded_int, deadband_lbf, duration_s
 from hil.errors import ConfigError
+from hil.study.progress import StudyProgress
 
 
 def _list_of(kind):
@@ -39,16 +47,32 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--controller", type=_list_of(str), default=["ma", "kf"],
+    parser.add_argument("--controller", type=_list_of(str), default=None,
                         help="comma-separated controllers (default ma,kf)")
-    parser.add_argument("--deadband", type=_list_of(deadband_lbf),
-                        default=[7.0, 5.0, 2.5, 1.25],
+    parser.add_argument("--deadband", type=_list_of(deadband_lbf), default=None,
                         help=f"comma-separated deadbands in lbf, each > 0 and <= "
                         f"{MAX_DEADBAND_LBF:g} (default 7,5,2.5,1.25)")
-    parser.add_argument("--seeds", type=bounded_int(1, 1000), default=3,
-                        help="seeds per case, 1 to 1000 (default 3)")
-    parser.add_argument("--scenario", default="paper-step")
+    parser.add_argument("--seeds", "--cases", dest="seeds", type=bounded_int(1, 100_000),
+                        default=None,
+                        help="draws (noise seed and sampled parameters) per controller and "
+                        "deadband, 1 to 100000 (default 3, or the study file's cases)")
+    parser.add_argument("--scenario", default=None,
+                        help="scenario name or .toml path (default paper-step)")
     parser.add_argument("--duration", type=duration_s, metavar="S")
+    parser.add_argument("--study", type=Path, metavar="FILE",
+                        help="a study file: scenario, controllers, deadbands, cases, root seed "
+                        "and [uncertainty] distributions (docs/studies.md); options given here "
+                        "win over it")
+    parser.add_argument("--root-seed", type=bounded_int(0, 2**63 - 1), default=None,
+                        metavar="N",
+                        help="the seed every case's seed and parameters derive from (default 0)")
+    parser.add_argument("--dask", metavar="ADDRESS",
+                        help="run on Dask: a scheduler tcp://HOST:PORT, or local[:N] for a "
+                        "LocalCluster of N workers (needs the 'cluster' extra)")
+    parser.add_argument("--table", type=Path, metavar="FILE.jsonl",
+                        help="stream every finished case to this JSON-lines file")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the study in --table, running only the cases it lacks")
     # A sweep always runs in simulated time (lock-step is what makes it fast and reproducible);
     # --fast is accepted so the command reads like hil run's.
     parser.add_argument("--fast", action="store_true", default=True,
@@ -62,8 +86,10 @@ def render_table(sweep: dict[str, Any], wall_s: float) -> Table:
     table = Table(
         "controller", "band lbf", "verdict", "cycling", "opens", "max/min", "overshoot lbf",
         "RMS lbf", "gas/ideal", "paper",
-        title=f"{sweep['scenario']}: {sweep['seeds']} seed(s) per row, {wall_s:.1f} s wall",
-        caption="medians across seeds, judged on the true plant force", pad_edge=False)
+        title=f"{sweep['scenario']}: {sweep['seeds']} draw(s) per row, {wall_s:.1f} s wall"
+        + ("" if sweep.get("complete", True) else
+           f" [red]INTERRUPTED: {sweep['cases_finished']} of {sweep['cases_total']} cases[/]"),
+        caption="medians across draws, judged on the true plant force", pad_edge=False)
     for row in sweep["rows"]:
         verdict = (f"[green]holds {row['passed']}/{row['runs']}[/]" if row["holds"]
                    else f"[red]fails {row['runs'] - row['passed']}/{row['runs']}[/]")
@@ -85,9 +111,13 @@ def render_table(sweep: dict[str, Any], wall_s: float) -> Table:
 
 def _run(args: argparse.Namespace) -> int:
     from hil.runner.sweep import run_sweep
+    from hil.study.backends import open_backend
 
+    _resolve(args)
     if args.seeds < 1:
         raise ConfigError(f"got {args.seeds}; expected at least 1", field="--seeds")
+    if args.resume and not args.table:
+        raise ConfigError("needs --table FILE.jsonl: the study to continue", field="--resume")
     if not args.controller or not args.deadband:
         raise ConfigError("expected at least one controller and one deadband",
                           field="--controller/--deadband")
@@ -104,18 +134,79 @@ def _run(args: argparse.Namespace) -> int:
     if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
         console = Console(width=120)
     start = time.perf_counter()
-    sweep = run_sweep(args.controller, args.deadband, args.seeds, scenario=args.scenario,
-                      duration_s=args.duration, workers=args.workers)
+    progress: list[StudyProgress] = []
+
+    def on_start(total: int, done: list) -> None:
+        bar = StudyProgress(total, done=len(done), failed=sum(not r.passed for r in done),
+                            console=Console(stderr=True), label="sweep")
+        progress.append(bar.__enter__())
+
+    def on_result(result) -> None:
+        progress[0].update(result)
+
+    backend = open_backend(args.dask, args.workers) if args.dask or args.workers else None
+    try:
+        sweep = run_sweep(args.controller, args.deadband, args.seeds, scenario=args.scenario,
+                          duration_s=args.duration, workers=args.workers,
+                          root_seed=args.root_seed, uncertainty=args.uncertainty,
+                          backend=backend, table=str(args.table) if args.table else None,
+                          resume=args.resume, on_start=on_start, on_result=on_result)
+    finally:
+        if progress:
+            progress[0].__exit__(None, None, None)
+        if backend is not None:
+            backend.close()
     wall = time.perf_counter() - start
     sweep["wall_s"] = wall
-    console.print(render_table(sweep, wall))
+    if sweep["rows"]:
+        console.print(render_table(sweep, wall))
+    errors = [c for c in sweep["cases"] if c["verdict"] == "error"]
+    for case in errors[:5]:
+        console.print(f"[red]could not run[/] {case['key']}: {case['error']}", highlight=False)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(sweep, indent=2, allow_nan=False) + "\n")
+        args.json.write_text(json.dumps(_json_safe(sweep), indent=2, allow_nan=False) + "\n")
         console.print(f"written: {args.json}")
+    if not sweep["complete"]:
+        kept = f"; kept in {args.table} (rerun with --resume)" if args.table else ""
+        Console(stderr=True).print(
+            f"hil sweep: interrupted: {sweep['cases_finished']} of {sweep['cases_total']} "
+            f"cases finished{kept}", highlight=False)
+        return EXIT_ABORTED
     if getattr(args, "html", None):
         from hil.report import write_sweep_report
 
         console.print(f"report: {write_sweep_report(sweep, args.html)}")
     disagree = [r for r in sweep["rows"] if r["agrees_with_paper"] is False]
     return 1 if disagree else 0
+
+
+def _resolve(args: argparse.Namespace) -> None:
+    """Fill what the command line left out from the study file, then the defaults."""
+    from hil.study.definition import StudyFile, load_study
+
+    study = load_study(args.study) if getattr(args, "study", None) else StudyFile()
+    for name, key, default in (("controller", "controllers", ["ma", "kf"]),
+                               ("deadband", "deadbands_lbf", [7.0, 5.0, 2.5, 1.25]),
+                               ("seeds", "cases", 3), ("scenario", "scenario", "paper-step"),
+                               ("root_seed", "root_seed", 0), ("duration", "duration_s", None)):
+        if getattr(args, name, None) is None:
+            value = getattr(study, key)
+            setattr(args, name, value if value is not None else default)
+    args.uncertainty = study.uncertainty
+    for name in ("dask", "table"):
+        if not hasattr(args, name):
+            setattr(args, name, None)
+    if not hasattr(args, "resume"):
+        args.resume = False
+
+
+def _json_safe(value: Any) -> Any:
+    """JSON has no NaN: a median of nothing measured is null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value

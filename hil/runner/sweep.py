@@ -1,73 +1,38 @@
-"""The paper's comparison: every controller at every deadband, over several seeds, in parallel.
+"""The paper's comparison: every controller at every deadband, over many draws, in parallel.
 
-Each case is one fast run on its own in-process virtual bus, in a worker process (both cores).
+A sweep is a Monte-Carlo study (:mod:`hil.study`): draw ``j`` (its noise seed and sampled
+parameters, from one root seed) runs at every (controller, deadband), each case one fast run on
+its own in-process virtual bus, on local worker processes (one per core) or a Dask cluster. With
+no uncertainty every draw is the nominal plant with its own noise seed, the paper's table.
 """
 
 from __future__ import annotations
 
-import contextlib
-import itertools
-import multiprocessing
-import os
 import statistics
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
-from hil.runner.run import RunOptions, run_bench
+from hil.scenarios import load_scenario
+from hil.study.engine import CaseResult, make_cases, run_cases
+from hil.study.seeds import draws
+from hil.study.table import KEY_CHECKS, ResultsTable, result_row
+from hil.study.uncertainty import Uncertainty
 
 #: The paper's outcome (Figs. 9–12, section IV.B): which deadbands each controller holds. "The
 #: smallest deadband the moving average filter would tolerate is +/- 5 lbs"; the Kalman filter
 #: held +/- 1.25.
 PAPER_HOLDS = {("ma", 7.0): True, ("ma", 5.0): True, ("ma", 2.5): False, ("ma", 1.25): False,
                ("kf", 7.0): True, ("kf", 5.0): True, ("kf", 2.5): True, ("kf", 1.25): True}
-#: Figures carried into the table, by check name.
-KEY_CHECKS = (
-    "stability.limit_cycle_segments",
-    "stability.max_overshoot_lbf",
-    "stability.rms_error_lbf",
-    "valves.max_opens_per_min",
-    "gas.waste_ratio",
-)
+
+__all__ = ["KEY_CHECKS", "PAPER_HOLDS", "run_sweep", "study_identity", "summarise"]
 
 
-@dataclass(frozen=True)
-class Case:
-    """One run of the sweep."""
-
-    scenario: str
-    controller: str
-    deadband_lbf: float
-    seed: int
-    duration_s: float | None = None
-
-
-def run_case(case: Case) -> dict[str, Any]:
-    """Run one case; return its verdict and key figures (plain data, picklable)."""
-    result = run_bench(RunOptions(
-        scenario=case.scenario, controller=case.controller, deadband_lbf=case.deadband_lbf,
-        seed=case.seed, duration_s=case.duration_s, fast=True))
-    figures = {name: result.check(name).value for name in KEY_CHECKS}
-    opens = result.check("valves.max_opens_per_min").extra
-    return {
-        "controller": case.controller, "deadband_lbf": case.deadband_lbf, "seed": case.seed,
-        "verdict": result.verdict.value, "failed": [m.name for m in result.failures()],
-        "openings": opens.get("fill_opens", 0) + opens.get("vent_opens", 0),
-        "wall_s": result.report["durations"]["wall_s"], **figures,
-    }
-
-
-def _pin_worker(counter) -> None:
-    """Give each worker process a core of its own, in turn: ``one_core`` then keeps the run on
-    it (choosing by pid alone, two workers could land on one core and the other sit idle)."""
-    if not hasattr(os, "sched_setaffinity"):
-        return
-    cpus = sorted(os.sched_getaffinity(0))
-    with counter.get_lock():
-        index = counter.value
-        counter.value += 1
-    with contextlib.suppress(OSError):
-        os.sched_setaffinity(0, {cpus[index % len(cpus)]})
+def study_identity(scenario: str, duration_s: float | None, root_seed: int,
+                   uncertainty: Uncertainty) -> dict[str, Any]:
+    """What decides every case's draw and result: a results table's header."""
+    return {"scenario": str(scenario), "duration_s": duration_s, "root_seed": root_seed,
+            "uncertainty": uncertainty.to_dict()}
 
 
 def run_sweep(
@@ -78,32 +43,118 @@ def run_sweep(
     scenario: str = "paper-step",
     duration_s: float | None = None,
     workers: int | None = None,
+    root_seed: int = 0,
+    uncertainty: Uncertainty | None = None,
+    backend: Any = None,
+    table: str | None = None,
+    resume: bool = False,
+    on_result: Callable[[CaseResult], None] | None = None,
+    on_start: Callable[[int, list[CaseResult]], None] | None = None,
+    stop: Any = None,
 ) -> dict[str, Any]:
-    """Run every (controller, deadband, seed) and summarise each (controller, deadband)."""
-    cases = [Case(scenario, c, d, s, duration_s)
-             for c, d, s in itertools.product(controllers, deadbands, range(seeds))]
-    workers = workers or min(len(cases), os.cpu_count() or 1)
-    if workers > 1:
-        counter = multiprocessing.Value("i", 0)
-        with ProcessPoolExecutor(max_workers=workers, initializer=_pin_worker,
-                                 initargs=(counter,)) as pool:
-            results = list(pool.map(run_case, cases))
-    else:
-        results = [run_case(c) for c in cases]
+    """Run ``seeds`` draws of every (controller, deadband) and summarise each pair.
+
+    Args:
+        uncertainty: over the scenario's own ``[uncertainty]``, name by name.
+        backend: a :mod:`hil.study.backends` backend (default: local processes, ``workers``
+            of them; one runs in this process).
+        table: stream every finished case to this ``.jsonl`` file; ``resume`` continues it,
+            running only the cases it lacks.
+        on_start: called with the number of cases and those the table already holds.
+        on_result: called for each case as it finishes.
+        stop: set it to end the study early; Ctrl-C does too. Either way the result says
+            ``complete: false`` and holds the cases that finished.
+    """
+    from hil.study.backends import open_backend
+    from hil.study.parameters import check_corners
+
+    loaded = load_scenario(scenario)
+    merged = (loaded.uncertainty or Uncertainty()).merged(uncertainty or Uncertainty())
+    if merged:
+        from hil.plant.profile import load_plant_profile
+
+        check_corners(load_plant_profile(loaded.plant),
+                      {n: d.support() for n, d in merged.distributions},
+                      has_depth_profile=loaded.disturbances.has_depth_profile,
+                      source=str(scenario))
+    cases = make_cases(scenario=str(scenario), controllers=controllers, deadbands_lbf=deadbands,
+                       draws=draws(merged, root_seed, range(seeds)), duration_s=duration_s)
+    identity = study_identity(scenario, duration_s, root_seed, merged)
+    store = ResultsTable(table, identity, resume=resume) if table else None
+    start = time.perf_counter()
+    results: dict[str, CaseResult] = {}
+    complete = False
+    own = backend is None
+    try:
+        previous = store.finished() if store else {}
+        results = {c.key: previous[c.key] for c in cases if c.key in previous}
+        todo = [c for c in cases if c.key not in results]
+        if on_start is not None:
+            on_start(len(cases), list(results.values()))
+
+        def finished(result: CaseResult) -> None:
+            results[result.case.key] = result
+            if store is not None:
+                store.append(result)
+            if on_result is not None:
+                on_result(result)
+
+        if todo:
+            backend = backend if backend is not None else open_backend(None, workers or (
+                1 if len(todo) == 1 else None))
+            run_cases(todo, backend=backend, on_result=finished, stop=stop)
+        complete = len(results) == len(cases)
+    except KeyboardInterrupt:
+        complete = False
+    finally:
+        if own and backend is not None:
+            backend.close()
+        if store is not None:
+            store.close()
+    ordered = [results[c.key] for c in cases if c.key in results]
+    out = summarise(ordered, controllers, deadbands, nominal=not merged)
+    out.update({
+        "scenario": scenario, "seeds": seeds, "root_seed": root_seed,
+        "uncertainty": merged.to_dict(), "complete": complete,
+        "cases_total": len(cases), "cases_finished": len(ordered),
+        "study_wall_s": time.perf_counter() - start,
+        "backend": getattr(backend, "name", "in-process") if backend is not None else None,
+        "table": table,
+    })
+    return out
+
+
+def summarise(results: Sequence[CaseResult], controllers: Sequence[str],
+              deadbands: Sequence[float], *, nominal: bool = True) -> dict[str, Any]:
+    """Per-case rows and one summary row per (controller, deadband) with any cases.
+
+    The paper's verdicts are compared only on its nominal plant (``nominal``): under
+    uncertainty a pair that fails some draws says nothing against the paper.
+    """
+    rows_out = [result_row(r) for r in results]
     rows = []
-    for controller, deadband in itertools.product(controllers, deadbands):
-        mine = [r for r in results
-                if r["controller"] == controller and r["deadband_lbf"] == deadband]
-        passed = sum(r["verdict"] == "pass" for r in mine)
-        cycling = sum(r["stability.limit_cycle_segments"] > 0 for r in mine)
-        paper = PAPER_HOLDS.get((controller, float(deadband)))
-        holds = passed == len(mine)
-        rows.append({
-            "controller": controller, "deadband_lbf": deadband, "runs": len(mine),
-            "passed": passed, "limit_cycling_runs": cycling, "holds": holds,
-            "paper_holds": paper,
-            "agrees_with_paper": None if paper is None else paper == holds,
-            **{f"median_{k}": statistics.median(r[k] for r in mine)
-               for k in ("openings", *KEY_CHECKS)},
-        })
-    return {"scenario": scenario, "seeds": seeds, "cases": results, "rows": rows}
+    for controller in controllers:
+        for deadband in deadbands:
+            mine = [r for r in rows_out
+                    if r["controller"] == controller and r["deadband_lbf"] == float(deadband)]
+            if not mine:
+                continue
+            passed = sum(r["verdict"] == "pass" for r in mine)
+            cycling = sum((r["stability.limit_cycle_segments"] or 0) > 0 for r in mine)
+            paper = PAPER_HOLDS.get((controller, float(deadband))) if nominal else None
+            holds = passed == len(mine)
+            rows.append({
+                "controller": controller, "deadband_lbf": deadband, "runs": len(mine),
+                "passed": passed, "pass_rate": passed / len(mine),
+                "errors": sum(r["verdict"] == "error" for r in mine),
+                "limit_cycling_runs": cycling, "holds": holds, "paper_holds": paper,
+                "agrees_with_paper": None if paper is None else paper == holds,
+                **{f"median_{k}": _median([r[k] for r in mine])
+                   for k in ("openings", *KEY_CHECKS)},
+            })
+    return {"cases": rows_out, "rows": rows}
+
+
+def _median(values: list[Any]) -> float:
+    known = [v for v in values if v is not None]
+    return float(statistics.median(known)) if known else float("nan")

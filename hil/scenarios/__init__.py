@@ -8,6 +8,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from hil.checks import resolve_limits
 from hil.config import from_table, load_toml, spec
@@ -84,6 +85,9 @@ class Scenario:
     setpoint: SetpointProgram = field(default_factory=SetpointProgram)
     disturbances: Disturbances = field(default_factory=Disturbances)
     limits: tuple[tuple[str, float], ...] = ()
+    #: The ``[uncertainty]`` table: a study's distributions (:mod:`hil.study.uncertainty`); a
+    #: single run uses the profile's values.
+    uncertainty: Any = None
 
     def limit_overrides(self) -> dict[str, float]:
         return dict(self.limits)
@@ -123,8 +127,14 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         resolve_limits(limits)
     except ConfigError as error:
         raise ConfigError(error.message, source=str(path), field=error.field) from None
+    uncertainty = None
+    if "uncertainty" in table:
+        from hil.study.uncertainty import parse_uncertainty
+
+        uncertainty = parse_uncertainty(table.pop("uncertainty"), source=str(path))
     scenario = from_table(Scenario, table, source=str(path))
-    return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items())})
+    return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items()),
+                       "uncertainty": uncertainty})
 
 
 #: The most samples one run may record: about 0.5 kB of memory each while it runs (trace row,

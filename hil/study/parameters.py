@@ -156,3 +156,27 @@ def check_profile(profile: PlantProfile, overrides: Mapping[str, float]) -> None
     except ConfigError as error:
         raise ConfigError(f"{error.field}: {error.message}" if error.field else error.message,
                           field=where) from None
+
+
+def check_corners(profile: PlantProfile, supports: Mapping[str, tuple[float, float]], *,
+                  has_depth_profile: bool = False, source: str | None = None) -> None:
+    """Refuse a study some of whose draws could not run, before it starts: every corner of
+    the parameters' ranges (``supports``: name → (low, high)) applied to ``profile``.
+
+    Raises:
+        ConfigError: naming ``source`` and the corner that cannot be, e.g. the lowest supply
+            pressure at the greatest depth.
+    """
+    import itertools
+
+    from hil.runner.run import RunOptions
+
+    names = sorted(supports)
+    for corner in itertools.product(*(sorted(set(supports[n])) for n in names)):
+        overrides = dict(zip(names, corner, strict=True))
+        try:
+            apply_overrides(profile, RunOptions(overrides=overrides),
+                            has_depth_profile=has_depth_profile)
+        except ConfigError as error:
+            raise ConfigError(f"some draws cannot run: {error}", source=source,
+                              field="uncertainty") from None
