@@ -179,3 +179,42 @@ def test_a_study_file_gives_the_sweeps_settings(tmp_path):
     assert (loaded.controllers, loaded.deadbands_lbf, loaded.cases, loaded.root_seed,
             loaded.duration_s) == (["kf"], [2.5, 1.0], 7, 9, 12.0)
     assert loaded.uncertainty.to_dict() == {"noise_sigma_lbf": {"fixed": 3.0}}
+
+
+def test_the_shipped_study_files_load_and_every_draw_can_run():
+    from hil.paths import fixtures_dir
+    from hil.plant.profile import load_plant_profile
+    from hil.scenarios import load_scenario
+    from hil.study.parameters import check_corners
+
+    files = sorted((fixtures_dir() / "studies").glob("*.toml"))
+    assert files
+    for path in files:
+        study = load_study(path)
+        scenario = load_scenario(study.scenario)
+        check_corners(load_plant_profile(scenario.plant),
+                      {n: d.support() for n, d in study.uncertainty.distributions},
+                      source=str(path))
+
+
+def test_progress_is_a_bar_on_a_terminal_and_plain_lines_in_a_pipe():
+    import io
+
+    from rich.console import Console
+
+    from hil.study.engine import CaseResult, StudyCase
+    from hil.study.progress import StudyProgress
+
+    case = StudyCase("paper-step", "kf", 2.5, 1)
+    for terminal in (True, False):
+        out = io.StringIO()
+        console = Console(file=out, force_terminal=terminal, width=120)
+        with StudyProgress(4, done=1, failed=1, console=console, interval_s=0.0) as bar:
+            bar.update(CaseResult(case, "pass"))
+            bar.update(CaseResult(case, "fail"))
+        text = out.getvalue()
+        if terminal:
+            assert "\x1b[" in text and "3/4" in text and "2 not passed" in text
+        else:
+            assert "\x1b[" not in text
+            assert "study: 3/4 cases (75 %), 2 not passed" in text and "ETA" in text
