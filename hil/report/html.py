@@ -242,6 +242,18 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
     body.append("<h2>the paper's table</h2><table>" + head + "".join(rows) + "</table>")
     body.append("<h2>summary</h2>" + _img(image, "sweep summary"))
     cases = sweep.get("cases", [])
+    failed = [c for c in cases if c.get("verdict") != "pass" and c.get("command")]
+    if failed:
+        # Each failed case with what was drawn for it, and the command that runs it again.
+        body.append("<h2>cases that did not pass</h2><table><tr><th>controller</th>"
+                    "<th>deadband</th><th>parameters</th><th>failed checks</th>"
+                    "<th>run it again</th></tr>" + "".join(
+                        f"<tr><td>{_e(c['controller'].upper())}</td>"
+                        f"<td>±{c['deadband_lbf']:g}</td>"
+                        f"<td>{_e(_parameters(c))}</td>"
+                        f"<td>{_e(', '.join(c.get('failed', [])) or c.get('error') or '')}</td>"
+                        f"<td><code>{_e(c['command'])}</code></td></tr>" for c in failed)
+                    + "</table>")
     if cases:
         body.append("<h2>every run</h2><table><tr><th>controller</th><th>deadband</th>"
                     "<th>seed</th><th>verdict</th><th>failed checks</th></tr>" + "".join(
@@ -251,6 +263,11 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
                         f"{_e(c['verdict'])}</td><td>{_e(', '.join(c.get('failed', [])))}</td>"
                         "</tr>" for c in cases) + "</table>")
     return _page(title, body)
+
+
+def _parameters(case: dict[str, Any]) -> str:
+    drawn = sorted((case.get("parameters") or {}).items())
+    return ", ".join(f"{k} = {v:.4g}" for k, v in drawn) or "nominal"
 
 
 def write_sweep_report(sweep: dict[str, Any], out: str | Path) -> Path:

@@ -4,6 +4,7 @@ command line on 127.0.0.1: identical per-case results, and a killed worker costs
 from __future__ import annotations
 
 import contextlib
+import json
 import signal
 import socket
 import subprocess
@@ -17,6 +18,7 @@ import pytest
 from hil.study.backends import DaskBackend, InProcessBackend, LocalBackend
 from hil.study.engine import make_cases, run_cases
 from hil.study.seeds import draws
+from hil.study.table import row_result
 from hil.study.uncertainty import parse_uncertainty
 
 distributed = pytest.importorskip("distributed", reason="needs the 'cluster' extra")
@@ -166,8 +168,6 @@ def test_a_dask_worker_killed_mid_study_costs_no_case(cluster, tmp_path):
 
 
 def _sweep_cases(sweep):
-    from hil.study.table import row_result
-
     return [row_result(c).case for c in sweep["cases"][::5]]
 
 
@@ -208,3 +208,18 @@ def test_stop_ends_a_local_study_promptly_and_keeps_only_finished_cases(local2):
     assert took < 37 * min(r.wall_s for r in results) / 2 + 5
 
 
+
+
+@pytest.mark.slow
+def test_hil_sweep_dask_address_runs_the_study_on_the_cluster(cluster, tmp_path, capsys):
+    from hil.cli import main
+
+    out = tmp_path / "sweep.json"
+    code = main(["sweep", "--controller", "kf", "--deadband", "2.5", "--seeds", "3",
+                 "--duration", "20", "--root-seed", "3", "--dask", cluster.address,
+                 "--json", str(out)])
+    assert code == 0, capsys.readouterr().err
+    sweep = json.loads(out.read_text())
+    assert sweep["backend"] == f"dask {cluster.address}" and sweep["complete"]
+    here = run_cases([row_result(c).case for c in sweep["cases"]], backend=InProcessBackend())
+    assert [r.verdict for r in here] == [c["verdict"] for c in sweep["cases"]]

@@ -107,6 +107,12 @@ def test_a_failing_cases_command_repeats_it_on_its_own(tmp_path):
     assert report["parameters"] == case["parameters"] and report["seed"] == case["seed"]
     checks = {c["name"]: c["value"] for c in report["checks"]}
     assert checks["stability.rms_error_lbf"] == case["stability.rms_error_lbf"]
+    # The sweep's HTML report lists every case that did not pass with that command.
+    from hil.report.html import sweep_report_html
+
+    page = sweep_report_html(sweep, b"")
+    for other in sweep["cases"]:
+        assert (other["command"].replace('"', "&quot;") in page) == (other["verdict"] != "pass")
 
 
 @pytest.mark.slow
