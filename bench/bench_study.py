@@ -10,8 +10,8 @@
    difference per case is what the backend adds; start-up is given apart.
 3. Scaling: N paper-run cases (default 200; the issue's figure is ``--cases 1000``) on 1 and
    on 2 local workers, side by side in this run: speed-up and efficiency.
-4. An estimate for a 64-core cluster from 1-3: 64 × the per-core rate × the measured 2-worker
-   efficiency, and the ceiling a Dask scheduler's per-case overhead puts on it.
+4. An estimate for a 64-core Dask cluster from 1-3: 64 × the measured 2-worker efficiency over
+   (the per-core time per case + Dask's overhead per case).
 """
 
 from __future__ import annotations
@@ -135,16 +135,17 @@ def main() -> None:
           f"({n_scale / walls[2]:.2f} cases/s) |")
     print(f"| speed-up 1 → 2 workers | {speedup:.2f}× (efficiency {speedup / 2:.0%}) |")
 
+    # A case on a 64-core cluster: the per-core time plus what Dask adds per case (measured
+    # above on a warm worker; it is spent on the workers, in parallel), at the efficiency two
+    # workers reached here. Cluster start-up and the scheduler's own per-task cost (of the
+    # order of a millisecond, far below a case's) are left out.
     efficiency = min(speedup / 2, 1.0)
-    estimate = 64 * per_core * efficiency
-    line = (f"| estimate, 64 cores | {estimate:.0f} cases/s = 64 × {per_core:.2f} × "
-            f"{efficiency:.2f}; 1000 paper cases in {1000 / estimate:.0f} s")
-    dask_overhead = overheads.get("dask LocalCluster")
-    if dask_overhead and dask_overhead > 0:
-        line += (f"; the scheduler's {dask_overhead * 1e3:.1f} ms per case caps it at "
-                 f"{1 / dask_overhead:.0f} cases/s")
-    print(line + " |")
-
+    dask_overhead = max(overheads.get("dask LocalCluster", 0.0), 0.0)
+    per_case = 1.0 / per_core + dask_overhead
+    estimate = 64 * efficiency / per_case
+    print(f"| estimate, 64 cores on Dask | {estimate:.0f} cases/s = 64 × {efficiency:.2f} / "
+          f"({1 / per_core * 1e3:.0f} + {dask_overhead * 1e3:.1f} ms); 1000 paper cases in "
+          f"{1000 / estimate:.0f} s plus the cluster's start-up |")
 
 if __name__ == "__main__":
     main()
