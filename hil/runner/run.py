@@ -73,9 +73,9 @@ class RunOptions:
         controller_latency_s: fast mode: when after each sample the reply takes effect.
         limits: check name → bound, over the scenario's and the defaults.
         plant: a plant profile name or path over the scenario's.
-        kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
         overrides: study parameters by name (``fill_rate_factor``, ``noise_sigma_lbf``, ...:
             :mod:`hil.study.parameters`), applied over the plant profile and these options.
+        kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
     """
 
     scenario: str | Path | Scenario = "paper-step"
@@ -91,9 +91,9 @@ class RunOptions:
     reply_timeout_s: float = REPLY_TIMEOUT_S
     limits: dict[str, float] = field(default_factory=dict)
     plant: str | None = None
+    overrides: Mapping[str, float] = field(default_factory=dict)
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
     kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
-    overrides: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass
