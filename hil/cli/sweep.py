@@ -2,8 +2,8 @@
 Monte-Carlo studies of it under uncertainty (``--study FILE``), on local processes or Dask.
 
 Exit codes: 0 done (and, on the nominal plant, the paper's table agrees), 1 a row disagrees with
-the paper, 3 usage or setup error, 130 interrupted (what finished is kept: ``--table``,
-``--json``).
+the paper, 3 usage or setup error, 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP
+(what finished is kept: ``--table``, ``--json``).
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -145,6 +147,9 @@ def _run(args: argparse.Namespace) -> int:
         progress[0].update(result)
 
     backend = open_backend(args.dask, args.workers) if args.dask or args.workers else None
+    # SIGTERM and SIGHUP stop a study as Ctrl-C does: what finished is kept and written.
+    received: list[int] = []
+    previous = _stop_on_signals(received)
     try:
         sweep = run_sweep(args.controller, args.deadband, args.seeds, scenario=args.scenario,
                           duration_s=args.duration, workers=args.workers,
@@ -152,6 +157,8 @@ def _run(args: argparse.Namespace) -> int:
                           backend=backend, table=str(args.table) if args.table else None,
                           resume=args.resume, on_start=on_start, on_result=on_result)
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if progress:
             progress[0].__exit__(None, None, None)
         if backend is not None:
@@ -172,7 +179,7 @@ def _run(args: argparse.Namespace) -> int:
         Console(stderr=True).print(
             f"hil sweep: interrupted: {sweep['cases_finished']} of {sweep['cases_total']} "
             f"cases finished{kept}", highlight=False)
-        return EXIT_ABORTED
+        return 128 + received[0] if received else EXIT_ABORTED
     if getattr(args, "html", None):
         from hil.report import write_sweep_report
 
@@ -199,6 +206,20 @@ def _resolve(args: argparse.Namespace) -> None:
             setattr(args, name, None)
     if not hasattr(args, "resume"):
         args.resume = False
+
+
+def _stop_on_signals(received: list[int]) -> dict:
+    """Make SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread (the study's Ctrl-C
+    path); returns the handlers to restore."""
+    def handler(signum: int, _frame: object) -> None:
+        if not received:
+            received.append(signum)
+            raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, handler)
+            for sig in (getattr(signal, n, None) for n in ("SIGTERM", "SIGHUP")) if sig}
 
 
 def _json_safe(value: Any) -> Any:

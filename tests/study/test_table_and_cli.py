@@ -116,7 +116,8 @@ def test_a_failing_cases_command_repeats_it_on_its_own(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_a_sweep_promptly_and_keeps_the_finished_cases(tmp_path):
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_stops_a_sweep_promptly_and_keeps_the_finished_cases(tmp_path, signum, code):
     table = tmp_path / "t.jsonl"
     out = tmp_path / "sweep.json"
     argv = [sys.executable, "-m", "hil", "sweep", "--controller", "ma,kf", "--deadband",
@@ -128,11 +129,11 @@ def test_ctrl_c_stops_a_sweep_promptly_and_keeps_the_finished_cases(tmp_path):
         if table.exists() and len(table.read_text().splitlines()) >= 4:
             break
         time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     sent = time.monotonic()
     stdout, stderr = proc.communicate(timeout=60)
     took = time.monotonic() - sent
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == code, stderr
     assert "Traceback" not in stderr and "interrupted:" in stderr and "--resume" in stderr
     rows = table.read_text().splitlines()[1:]
     sweep = json.loads(out.read_text())
