@@ -101,14 +101,20 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--method", choices=METHODS, default=METHODS[0],
                         help="binomial bound (default clopper-pearson, exact)")
     parser.add_argument("--seed", type=seed, default=0, metavar="N",
-                        help="root seed; case i's seed is its i-th SeedSequence child "
-                        "(default 0)")
+                        help="root seed; case i is draw i of SeedSequence(N): its noise seed "
+                        "and its parameters, the same as hil sweep's (default 0)")
     parser.add_argument("--scenario", default="paper-step",
                         help="a scenario name or TOML file (default paper-step)")
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="cut every run to S seconds of the scenario")
     parser.add_argument("--workers", type=bounded_int(1, 256), metavar="N",
                         help="worker processes, 1 to 256 (default: one per core)")
+    parser.add_argument("--study", type=Path, metavar="FILE",
+                        help="draw every case from this study file's [uncertainty] "
+                        "distributions, over the scenario's own (docs/studies.md)")
+    parser.add_argument("--dask", metavar="ADDRESS",
+                        help="run on Dask: a scheduler tcp://HOST:PORT, or local[:N] for a "
+                        "LocalCluster of N workers (needs the 'cluster' extra)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the result as JSON")
     parser.add_argument("--html", type=Path, metavar="FILE",
                         help="also write an HTML report: the curve, typical and worst runs, "
@@ -177,7 +183,7 @@ def _is_paper_run(args: argparse.Namespace) -> bool:
 def _run(args: argparse.Namespace) -> int:
     from hil.files import writable_file
     from hil.study.tune import Settings, search
-    from hil.study.tune_cases import LocalCases
+    from hil.study.tune_cases import StudyCases
 
     if args.json:
         writable_file(args.json, "--json")
@@ -195,8 +201,14 @@ def _run(args: argparse.Namespace) -> int:
     console = Console(highlight=False)
     if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
         console = Console(width=120, highlight=False)
-    runner = LocalCases(args.controller, scenario=args.scenario, root_seed=args.seed,
-                        workers=args.workers, duration_s=args.duration)
+    uncertainty = None
+    if args.study:
+        from hil.study.definition import load_study
+
+        uncertainty = load_study(args.study).uncertainty
+    runner = StudyCases(args.controller, scenario=args.scenario, root_seed=args.seed,
+                        workers=args.workers, duration_s=args.duration,
+                        uncertainty=uncertainty, dask=args.dask)
     runner.check(grid)
     console.print(
         f"hil tune: {args.controller.upper()} on {args.scenario}, {len(grid)} band"

@@ -30,7 +30,7 @@ MARKERS = {"qualifies": "o", "fails": "x", "undecided": "s"}
 
 
 class RecordSource(Protocol):
-    """What can run cases again for their records (``LocalCases`` does)."""
+    """What can run cases again for their records (``StudyCases`` does)."""
 
     def records(self, outcomes: Sequence[Any]) -> list[RunRecord]: ...
 

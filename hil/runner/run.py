@@ -16,7 +16,7 @@ import os
 import platform
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -78,6 +78,8 @@ class RunOptions:
         controller_latency_s: fast mode: when after each sample the reply takes effect.
         limits: check name → bound, over the scenario's and the defaults.
         plant: a plant profile name or path over the scenario's.
+        overrides: study parameters by name (``fill_rate_factor``, ``noise_sigma_lbf``, ...:
+            :mod:`hil.study.parameters`), applied over the plant profile and these options.
         kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
         faults: timed faults over the scenario's own (:mod:`hil.faults`).
         dbc, mapping: the controller's DBC and the mapping of the bench's roles onto it
@@ -97,6 +99,7 @@ class RunOptions:
     reply_timeout_s: float = REPLY_TIMEOUT_S
     limits: dict[str, float] = field(default_factory=dict)
     plant: str | None = None
+    overrides: Mapping[str, float] = field(default_factory=dict)
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
     kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
     faults: FaultSchedule = field(default_factory=FaultSchedule)
@@ -181,6 +184,11 @@ def run_bench(
     """
     scenario, deadband = prepare(options)
     profile = load_plant_profile(scenario.plant)
+    if options.overrides:  # a study's sampled parameters
+        from hil.study.parameters import apply_overrides
+
+        profile, options = apply_overrides(
+            profile, options, has_depth_profile=scenario.disturbances.has_depth_profile)
     codec = load_codec(options.dbc, options.mapping)
     if codec.reply_contract == "event" and options.fast:
         raise ConfigError(
@@ -405,6 +413,7 @@ def build_report(
                 "loadcells_packed_raw": result.loadcells_packed_raw},
         "protocol": _protocol(options),
         "seed": options.seed,
+        "parameters": dict(sorted(options.overrides.items())),
         "clock": "fast" if options.fast else "realtime",
         "controller_latency_s": options.controller_latency_s if options.fast else None,
         "scheduling": scheduling,

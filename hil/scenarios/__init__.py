@@ -8,6 +8,7 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from hil.checks import resolve_limits
 from hil.config import from_table, load_toml, spec
@@ -87,6 +88,9 @@ class Scenario:
     limits: tuple[tuple[str, float], ...] = ()
     #: Timed faults (``[[faults]]``, :mod:`hil.faults`): :class:`hil.faults.FaultWindow` s.
     faults: tuple = ()
+    #: The ``[uncertainty]`` table: a study's distributions (:mod:`hil.study.uncertainty`); a
+    #: single run uses the profile's values.
+    uncertainty: Any = None
 
     def limit_overrides(self) -> dict[str, float]:
         return dict(self.limits)
@@ -127,8 +131,14 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except ConfigError as error:
         raise ConfigError(error.message, source=str(path), field=error.field) from None
     faults = faults_from_tables(table.pop("faults", []), str(path))
+    uncertainty = None
+    if "uncertainty" in table:
+        from hil.study.uncertainty import parse_uncertainty
+
+        uncertainty = parse_uncertainty(table.pop("uncertainty"), source=str(path))
     scenario = from_table(Scenario, table, source=str(path))
-    return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items()), "faults": faults})
+    return Scenario(**{**scenario.__dict__, "limits": tuple(limits.items()), "faults": faults,
+                       "uncertainty": uncertainty})
 
 
 #: The most samples one run may record: about 0.5 kB of memory each while it runs (trace row,

@@ -4,12 +4,14 @@ nothing but their index."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from hil.errors import ConfigError
+from hil.study.definition import load_study
+from hil.study.seeds import draw, draws
 from hil.study.tune import Settings, search
-from hil.study.tune_cases import LocalCases, case_seed
+from hil.study.tune_cases import StudyCases as LocalCases
+from hil.study.uncertainty import Uncertainty
 
 # Small enough for a test (four cases decide a band at 70 %/70 %), big enough to mean something.
 SMALL = Settings(pass_rate=0.7, confidence=0.7, max_cases_per_deadband=8, budget=40, batch=4)
@@ -40,11 +42,23 @@ def test_a_case_is_its_index_whatever_the_workers():
         parallel = two(0.5, indices)
     assert serial == parallel
     assert [o.index for o in serial] == indices
-    assert [o.seed for o in serial] == [case_seed(0, i) for i in indices]
-    children = np.random.SeedSequence(0).spawn(6)
-    assert case_seed(0, 5) == int(children[5].generate_state(1, np.uint64)[0])
-    # Different root seeds are different draws.
-    assert case_seed(1, 0) != case_seed(0, 0)
+    # Case i is the study engine's draw i, the same as hil sweep's case i.
+    assert [o.seed for o in serial] == [d.seed for d in draws(Uncertainty(), 0, indices)]
+    assert draw(Uncertainty(), 1, 0).seed != draw(Uncertainty(), 0, 0).seed
+
+
+def test_tune_cases_are_drawn_from_a_studys_uncertainty_like_the_sweeps():
+    study = load_study("fixtures/studies/valves-and-noise.toml")
+    indices = [2, 0]
+    with LocalCases("kf", workers=1, duration_s=30, root_seed=7,
+                    uncertainty=study.uncertainty) as runner:
+        outcomes = runner(2.5, indices)
+    expected = draws(study.uncertainty, 7, indices)
+    assert [o.parameters for o in outcomes] == [d.parameters for d in expected]
+    assert [o.seed for o in outcomes] == [d.seed for d in expected]
+    assert set(outcomes[0].parameters) == set(study.uncertainty.names)
+    # Its printed command repeats the case with those parameters.
+    assert all(f"--param {name}=" in outcomes[0].command for name in study.uncertainty.names)
 
 
 def test_what_no_case_could_run_is_refused_before_any_runs():

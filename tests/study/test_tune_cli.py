@@ -9,7 +9,12 @@ from pathlib import Path
 
 import pytest
 
-from hil.study.tune_cases import case_seed
+from hil.study.seeds import draw
+from hil.study.uncertainty import Uncertainty
+
+
+def case_seed(root_seed: int, index: int) -> int:
+    return draw(Uncertainty(), root_seed, index).seed
 
 
 def hil(*argv: str, cwd: Path, timeout: float = 120.0) -> subprocess.CompletedProcess:
@@ -33,7 +38,9 @@ def test_a_small_tune_prints_the_answer_the_curve_and_writes_json(tmp_path):
     assert "smallest stable deadband: ±1.25 lbf" in proc.stdout
     assert "pass rate per deadband" in proc.stdout
     assert "failing checks below the answer:" in proc.stdout
-    assert "±0.5 lbf: 4/4 cases failed: stability.min_time_in_band" in proc.stdout
+    failing = next(line for line in proc.stdout.splitlines()
+                   if "±0.5 lbf: 4/4 cases failed:" in line)
+    assert "stability.min_time_in_band in 4" in failing
     summary = json.loads(out.read_text())
     assert summary["smallest_stable_deadband_lbf"] == 1.25
     assert summary["decided"] is True
