@@ -214,8 +214,8 @@ class BusObserver(can.Listener):
         return self.pairing.late_replies
 
     def finish(self) -> None:
-        """The last LoadCell's reply can no longer come: finish its row."""
-        self.pairing.expire()
+        """The last LoadCell's reply can no longer come: finish its row (and judge the misses)."""
+        self.pairing.finish()
 
     # -- the pairing -----------------------------------------------------------------------------
 

@@ -29,6 +29,7 @@ from hil.errors import ConfigError
 
 __all__ = [
     "BENCH_SELF_CHECK",
+    "BENCH_SELF_CHECKS",
     "DEFAULT_LIMITS",
     "RUN_DEADBAND",
     "SPECS",
@@ -62,6 +63,9 @@ _FOLLOW_DEADBAND: dict[str, FollowsDeadband] = {
 
 #: The bench's own schedule: when it fails, the verdict is inconclusive, never fail.
 BENCH_SELF_CHECK = "timing.bench_schedule_error_p99_us"
+#: Every check that judges the bench rather than the controller: its schedule, and replies
+#: missed in windows it was late for (a host stall). Any of them failed: inconclusive.
+BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late"})
 
 
 class Verdict(StrEnum):
@@ -133,6 +137,6 @@ def verdict(
     if incomplete:
         return Verdict.INCOMPLETE
     failed = {m.name for m in measurements if m.outcome is Outcome.FAIL}
-    if BENCH_SELF_CHECK in failed:
+    if failed & BENCH_SELF_CHECKS:
         return Verdict.INCONCLUSIVE
     return Verdict.FAIL if failed else Verdict.PASS

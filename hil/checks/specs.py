@@ -113,9 +113,15 @@ _SPECS: tuple[CheckSpec, ...] = (
     CheckSpec("timing.bench_schedule_error_p99_us", "us", at_most(1000.0),
               "the bench's own LoadCell send time against its deadline; 0 on the simulated "
               "clock"),
+    CheckSpec("timing.missed_while_bench_late", "count", at_most(0),
+              "LoadCell frames unanswered in a reply window the bench cut short (it sent the "
+              "frame or the next one more than a tenth of a period late: a host stall); not "
+              "counted in timing.missed_replies or the dead rule; any makes the run "
+              "inconclusive"),
     CheckSpec("controller.failures", "count", at_most(0),
-              "a controller that died (process exit code or signal), stopped answering (10 "
-              "missed in a row) or took its bus down, with when and how"),
+              "a controller that died (process exit code or signal), stopped answering "
+              "(its own misses in a row for 1 s, twice its watchdog, at any rate) or took its "
+              "bus down, with when and how"),
     CheckSpec("stability.max_overshoot_lbf", "lbf", at_most(1.0),
               "how far beyond the band the true force went on the far side after first entering "
               "it", needs_plant=_TRUE_FORCE),

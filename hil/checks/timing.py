@@ -17,6 +17,29 @@ _MISSED = SPECS["timing.missed_replies"]
 _MISMATCHES = SPECS["timing.counter_mismatches"]
 _HEARTBEAT = SPECS["timing.heartbeat_period_max_s"]
 _SCHEDULE = SPECS["timing.bench_schedule_error_p99_us"]
+_BENCH_LATE = SPECS["timing.missed_while_bench_late"]
+
+#: A frame sent later than this fraction of the sample period (a host or bench stall) cut short
+#: the reply window it opens and the one it closes: a reply missed in such a window is the
+#: bench's, not the controller's (at 1 kHz: 100 µs; at 10 Hz: 10 ms).
+BENCH_LATE_FRACTION = 0.1
+
+
+def bench_late(error_s: float, next_error_s: float, period_s: float) -> bool:
+    """Whether the bench was late for one frame's reply window: the frame left
+    ``error_s`` late, the next one ``next_error_s`` (NaN or 0: on time)."""
+    limit = BENCH_LATE_FRACTION * period_s
+    return abs(error_s) > limit or abs(next_error_s) > limit
+
+
+def bench_late_windows(record: RunRecord) -> np.ndarray:
+    """Per sample: the bench was late for its reply window (:func:`bench_late` on every sample
+    and the one after it; the last has none after it). The same rule as the pairing's, from the
+    trace alone, so a recorded run is judged as it was live."""
+    late = np.abs(record.schedule_error_s) > BENCH_LATE_FRACTION * record.sample_period_s
+    out = late.copy()
+    out[:-1] |= late[1:]
+    return out
 
 
 def first_time(record: RunRecord, mask: np.ndarray) -> float | None:
@@ -38,12 +61,21 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
     latency = record.latency_s[~np.isnan(record.latency_s)]
     p99 = float(np.percentile(latency, 99)) * 1e3 if latency.size else math.nan
     worst = int(np.nanargmax(record.latency_s)) if latency.size else None
-    missed = np.isnan(record.latency_s)
+    unanswered = np.isnan(record.latency_s)
+    bench_was_late = bench_late_windows(record)
+    missed = unanswered & ~bench_was_late
+    theirs = unanswered & bench_was_late
+    late_frames = int(np.count_nonzero(
+        np.abs(record.schedule_error_s) > BENCH_LATE_FRACTION * record.sample_period_s))
+    worst_late_ms = float(np.nanmax(np.abs(record.schedule_error_s))) * 1e3 if record.samples \
+        else 0.0
     out = [
         _LATENCY.judge(p99, lim, at_s=None if worst is None else float(record.t_s[worst]),
                        detail="LoadCell sent → its ValveCmd received"),
         _MISSED.judge(int(missed.sum()), lim, at_s=first_time(record, missed),
                       detail="LoadCell frames that got no ValveCmd echoing their counter"
+                      + (f" (and {int(theirs.sum())} more in windows the bench was late for, "
+                         "timing.missed_while_bench_late)" if theirs.any() else "")
                       + _foreign_note(record)),
         _MISMATCHES.judge(record.counter_mismatches, lim,
                           detail="ValveCmd frames echoing a counter the bench was not waiting "
@@ -61,4 +93,10 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
         sched_p99, lim,
         detail="simulated clock: the bench cannot be late" if record.clock == "fast"
         else "the bench's own LoadCell send time against its deadline"))
+    out.append(_BENCH_LATE.judge(
+        int(theirs.sum()), lim, at_s=first_time(record, theirs),
+        detail=f"LoadCell frames unanswered in a reply window the bench cut short: it sent the "
+        f"frame or the next one more than {BENCH_LATE_FRACTION:g} of a period late "
+        f"({late_frames} frames late, the worst {worst_late_ms:.3g} ms): the bench's, not the "
+        "controller's; the run cannot judge them"))
     return out

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -43,7 +42,7 @@ from hil.protocol import (
     ValveCmd,
 )
 from hil.runner.pairing import DEAD_AFTER_MISSED, ReplyPairing
-from hil.runner.realtime import sleep_until
+from hil.runner.realtime import WALL_CLOCK, Clock
 from hil.scenarios import Scenario
 from hil.sensors.loadcell import LoadCell as LoadCellSensor
 from hil.trace import TraceRow
@@ -77,8 +76,10 @@ class LoopOptions:
         fast: simulated time in lock-step (True) or wall-clock real time (False).
         controller_latency_s: fast only: when after the sample a reply takes effect.
         reply_timeout_s: fast only: wall-clock wait for each reply.
-        dead_after_missed: consecutive missed replies after which the controller is reported as
-            stopped (fast: the rest of the run no longer waits for it).
+        dead_after_missed: fast only: consecutive missed replies (each a whole reply timeout of
+            wall clock) after which the controller is reported as stopped and the rest of the
+            run no longer waits for it. Both clocks also apply the pairing's time rule
+            (:data:`hil.runner.pairing.DEAD_AFTER_S`), which alone decides in real time.
         setpoint_period_s: Setpoint frames go out on every change and at least this often.
         spin_s: realtime only: the last part before a deadline is spent spinning, not sleeping.
     """
@@ -180,6 +181,8 @@ class ClosedLoop:
             python-can writer.
         on_sample: called with each finished :class:`~hil.trace.TraceRow`.
         controller_gone: returns why the controller is gone (a process that exited), or None.
+        clock: the wall clock the loop reads and sleeps on (default: the real one); a test
+            injects a host stall through it.
     """
 
     # What a dashboard reads besides the above (hil.dashboard.source.DashboardSource).
@@ -202,6 +205,7 @@ class ClosedLoop:
         on_frame: Callable[[can.Message], None] | None = None,
         on_sample: Callable[[TraceRow], None] | None = None,
         controller_gone: Callable[[], str | None] | None = None,
+        clock: Clock | None = None,
     ):
         self.scenario = scenario
         self.model = model
@@ -213,6 +217,8 @@ class ClosedLoop:
         self.on_frame = on_frame
         self.on_sample = on_sample
         self.controller_gone = controller_gone
+        self.clock = clock or WALL_CLOCK
+        self._now = self.clock.now
         #: The limits the run will be judged by (set by the runner); a dashboard reads them.
         self.limits: dict[str, float] = dict(scenario.limit_overrides())
         self._run: _Run | None = None
@@ -259,7 +265,7 @@ class ClosedLoop:
         pairing = ReplyPairing(
             builder,
             self._finish,
-            dead_after_missed=opts.dead_after_missed,
+            dead_after_missed=opts.dead_after_missed if opts.fast else None,
             gone=self.controller_gone,
             on_never_answered=self._never_answered if opts.fast else None,
         )
@@ -268,7 +274,7 @@ class ClosedLoop:
         last_setpoint: tuple[float, float] | None = None
         last_setpoint_t = -math.inf
         aborted = False
-        wall_start = time.perf_counter()
+        wall_start = self._now()
         self._run = run = _Run(builder, pairing, state, t0=wall_start)
         nan = math.nan
         try:
@@ -308,7 +314,7 @@ class ClosedLoop:
                 frame = self.codec.encode(LoadCell(
                     reading.force_lbf, counter, reading.saturated, False, reading.motors_running))
                 if not opts.fast:
-                    sleep_until(deadline, spin_s=self._spin_s)
+                    self.clock.sleep_until(deadline, spin_s=self._spin_s)
                 sent_wall = self._send_message(frame, t)
                 fill, vent = run.valves
                 # The row as it reads if no reply comes; the reply fills in its own fields.
@@ -334,13 +340,13 @@ class ClosedLoop:
             else:
                 if not opts.fast:
                     self._receive_until(run.t0 + samples * period)
-            pairing.expire(samples + 1)
+            pairing.finish()
             self._advance_to(samples * period if not aborted else run.state.t_s)
         except KeyboardInterrupt:
             aborted = True
-            pairing.expire(None)
+            pairing.finish()
         if run.bus_failure is not None:
-            time.sleep(0.2)  # the run is over: a dying process may now take its moment
+            self.clock.sleep(0.2)  # the run is over: a dying process may now take its moment
         self._settle_bus_failure(final=True)
         builder.final_cylinder_air_kg = run.state.cylinder_air_kg
         record = builder.build(None if aborted else self.scenario.duration_s)
@@ -350,7 +356,7 @@ class ClosedLoop:
             frames_sent=run.sent,
             frames_received=run.received,
             aborted=aborted,
-            wall_s=time.perf_counter() - wall_start,
+            wall_s=self._now() - wall_start,
             reaction_s=run.reaction_s,
             late_replies=pairing.late_replies,
             own_frames_seen=run.own_frames_seen,
@@ -431,7 +437,7 @@ class ClosedLoop:
         """Send ``msg``; return the wall time just before it went to the bus."""
         msg.timestamp = t_s
         msg.is_rx = False  # so the bus log tells the bench's frames from the controller's
-        wall = time.perf_counter()
+        wall = self._now()
         run = self._run
         if run.bus_dead:
             return wall
@@ -457,9 +463,9 @@ class ClosedLoop:
         run = self._run
         if run.bus_dead:
             if timeout > 0 and not self.options.fast:
-                time.sleep(timeout)
+                self.clock.sleep(timeout)
             return None
-        deadline = time.perf_counter() + timeout
+        deadline = self._now() + timeout
         while True:
             try:
                 msg = self.bus.recv(timeout=timeout)
@@ -469,10 +475,10 @@ class ClosedLoop:
                 streak = run.recv_errors
                 if self._bus_error(streak, error):
                     return None
-                timeout = deadline - time.perf_counter()
+                timeout = deadline - self._now()
                 if streak.streak >= streak.after_errors and timeout > 0:
-                    time.sleep(min(_ERROR_BACKOFF_S, timeout))
-                    timeout = deadline - time.perf_counter()
+                    self.clock.sleep(min(_ERROR_BACKOFF_S, timeout))
+                    timeout = deadline - self._now()
                 if timeout <= 0:
                     return None
                 continue
@@ -484,7 +490,7 @@ class ClosedLoop:
         """Count one transport error; True (and the bus failed) once errors keep coming."""
         run = self._run
         run.rejected["bus_errors"] += 1
-        if not streak.error(time.perf_counter()):
+        if not streak.error(self._now()):
             return False
         self._bus_failed(
             f"the bus failed: {streak.streak} errors in a row over "
@@ -560,7 +566,7 @@ class ClosedLoop:
         # says whether it answered anything, and marks the event it made if not.
         event = self._apply(frame.fill, frame.vent, apply_at)
         if not fast:
-            run.reaction_s.append(time.perf_counter() - wall)
+            run.reaction_s.append(self._now() - wall)
         # After the plant has the command: the bookkeeping is not part of the reaction time.
         answered = run.pairing.reply(frame, wall, event=event)
         if answered is None:
@@ -583,13 +589,13 @@ class ClosedLoop:
         """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""
         pairing = self._run.pairing
         timeout = 0.0 if pairing.dead else self.options.reply_timeout_s
-        deadline = time.perf_counter() + timeout
+        deadline = self._now() + timeout
         while True:
-            remaining = deadline - time.perf_counter()
+            remaining = deadline - self._now()
             msg = self._recv(max(remaining, 0.0))
             if msg is None:
                 break
-            if self._handle(msg, time.perf_counter()) == counter:
+            if self._handle(msg, self._now()) == counter:
                 # A heartbeat is sent before the reply, so it has been handled already; any
                 # other frame waits for the next sample instead of costing a poll here.
                 return
@@ -598,12 +604,12 @@ class ClosedLoop:
     def _receive_until(self, deadline_wall: float) -> None:
         """Realtime: take frames as they come until ``deadline_wall``."""
         while True:
-            remaining = deadline_wall - time.perf_counter()
+            remaining = deadline_wall - self._now()
             if remaining <= 0:
                 return
             msg = self._recv(remaining)
             if msg is not None:
-                self._handle(msg, time.perf_counter())
+                self._handle(msg, self._now())
 
     def _never_answered(self, gone: str | None) -> None:
         """Fast mode: the dead rule fired before any LoadCell frame was answered."""

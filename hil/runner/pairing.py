@@ -9,10 +9,17 @@ bus observer (``hil watch``, ``hil check LOG``: someone else's) alike:
 - one echoing a counter that already expired is a **late reply** (the sample is a missed reply);
 - one echoing a counter nobody waits for is a **counter mismatch**, unless it is a watchdog close
   (Mode WATCHDOG), which echoes the last counter on purpose;
-- a pending frame whose reply did not come in time is **missed**; after
-  :data:`DEAD_AFTER_MISSED` consecutive misses, or as soon as the caller knows the controller is
-  gone (a process that exited), the controller counts as **stopped**, recorded once in the
-  builder's ``controller_failures``.
+- a pending frame whose reply did not come in time is **missed**. A miss in a window the bench
+  itself cut short (it sent the frame, or the one after it, late: a host stall,
+  :func:`hil.checks.timing.bench_late`) is **the bench's**, not the controller's: it is counted
+  apart (``missed_while_bench_late``, which makes the run inconclusive) and neither counts
+  towards nor resets the dead rule. Which it is can only be known when the next frame leaves,
+  so a miss is judged then (or at :meth:`ReplyPairing.finish`);
+- once the controller's own misses in a row add up to :data:`DEAD_AFTER_S` of sample windows (a
+  time, whatever the rate: 10 frames at 10 Hz, 1000 at 1 kHz), or as soon as the caller knows
+  the controller is gone (a process that exited), the controller counts as **stopped**,
+  recorded once in the builder's ``controller_failures``. Lock-step also stops waiting after
+  ``dead_after_missed`` misses in a row, each of which was a whole reply timeout of wall clock.
 
 Provenance (issue 13), written once for both users:
 
@@ -29,7 +36,7 @@ Provenance (issue 13), written once for both users:
   out of sequence). The dead rule names them: a controller that stops answering among foreign
   LoadCell frames may be answering them.
 - *A time-based dead rule.* :meth:`ReplyPairing._check_dead` is the only place the rule lives; it
-  is given the sample time of the frame that just expired.
+  is given the sample time of the frame that was judged.
 """
 
 from __future__ import annotations
@@ -37,11 +44,19 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from hil.checks.builder import RecordBuilder
-from hil.protocol import ValveCmd, ValveMode
+from hil.checks.timing import bench_late
+from hil.protocol import WATCHDOG_S, ValveCmd, ValveMode
 from hil.trace import TraceRow
 
-#: Consecutive LoadCell frames without their ValveCmd after which the controller counts as
-#: stopped (the bench's rule, and the observer's).
+#: How long a controller may leave the bench's frames unanswered (its own misses in a row, in
+#: sample windows) before it counts as stopped, at any rate: twice its own watchdog, so a
+#: controller that is only slow for a moment, or a host that stalled, is not taken for dead,
+#: and one that is silent for longer than its watchdog allows is (10 frames at the DBC's 10 Hz,
+#: as the rule read when it was a count).
+DEAD_AFTER_S = 2 * WATCHDOG_S
+#: Lock-step only: consecutive missed replies after which the bench stops waiting. Each of them
+#: was a whole reply timeout of wall clock (``hil.runner.loop.REPLY_TIMEOUT_S``), so at any rate
+#: this is seconds of silence; in real time the rule is :data:`DEAD_AFTER_S` alone.
 DEAD_AFTER_MISSED = 10
 #: How many expired counters a late reply is still recognised by (older ones are mismatches).
 REMEMBER_EXPIRED = 16
@@ -61,7 +76,10 @@ class ReplyPairing:
     Args:
         builder: the record the counter mismatches and the controller's failure go into.
         on_missed: called with the row of every frame whose reply did not come, when it expires.
-        dead_after_missed: consecutive missed replies after which the controller is stopped.
+        dead_after_missed: also stopped after this many of its misses in a row (lock-step, where
+            each miss waited a whole reply timeout); None: the time rule alone.
+        dead_after_s: stopped once its misses in a row add up to this many seconds of sample
+            windows (``builder.sample_period_s`` each).
         gone: returns why the controller is gone (a process that exited), or None; asked at
             every missed reply until the controller counts as stopped.
         on_never_answered: called (with what ``gone`` said) instead of recording a failure when
@@ -73,8 +91,9 @@ class ReplyPairing:
         pending: counter → (sample index, time sent, the sample's row as it reads if no reply
             comes), oldest first: the frames awaiting their reply.
         answered: frames answered.
-        missed: frames whose reply did not come (late replies included).
-        consecutive_missed: missed since the last answer.
+        missed: frames whose reply did not come (late replies included), whoever's they were.
+        missed_while_bench_late: of those, the ones in a window the bench was late for (judged).
+        consecutive_missed: the controller's own misses since the last answer (judged).
         late_replies: ValveCmds that came after their frame had expired.
         watchdog_closes: Mode WATCHDOG ValveCmds with both valves closed (allowed, no reply).
         dead: the controller counts as stopped (no more waiting for it).
@@ -85,17 +104,20 @@ class ReplyPairing:
         builder: RecordBuilder,
         on_missed: Callable[[TraceRow], None],
         *,
-        dead_after_missed: int = DEAD_AFTER_MISSED,
+        dead_after_missed: int | None = None,
+        dead_after_s: float = DEAD_AFTER_S,
         gone: Callable[[], str | None] | None = None,
         on_never_answered: Callable[[str | None], None] | None = None,
         seen_by: str = "",
     ):
         self.builder = builder
         self.dead_after_missed = dead_after_missed
+        self.dead_after_s = dead_after_s
         # Plain tuples: one is made per sample in the real-time loop.
         self.pending: dict[int, tuple[int, float, TraceRow]] = {}
         self.answered = 0
         self.missed = 0
+        self.missed_while_bench_late = 0
         self.consecutive_missed = 0
         self.late_replies = 0
         self.watchdog_closes = 0
@@ -106,6 +128,9 @@ class ReplyPairing:
         self._seen_by = seen_by
         self._expired: dict[int, None] = {}  # recently expired counters, oldest first
         self._answered: dict[int, None] = {}  # recently answered counters, oldest first
+        # Missed frames not yet judged: whether the bench was late for their window is known
+        # when the next frame leaves.
+        self._unjudged: list[TraceRow] = []
 
     @property
     def counter_mismatches(self) -> int:
@@ -114,7 +139,10 @@ class ReplyPairing:
 
     def sent(self, counter: int, row: TraceRow, *, sent_s: float, k: int = 0) -> None:
         """The LoadCell frame with ``counter`` left (or was seen) at ``sent_s`` for sample ``k``;
-        ``row`` is its sample as it reads if no reply comes."""
+        ``row`` is its sample as it reads if no reply comes (its ``schedule_error_s`` says how
+        late it left, which also says whether the frames missed before it had their window)."""
+        if self._unjudged:
+            self._judge(row.schedule_error_s)
         self.pending[counter] = (k, sent_s, row)
 
     def reply(
@@ -146,6 +174,10 @@ class ReplyPairing:
                                   event)
             return None
         self.answered += 1
+        if self._unjudged:
+            # Misses not yet judged (none in the loop's or the observer's order, where the next
+            # frame leaves before any reply comes): judged before the answer ends their run.
+            self._judge(0.0)
         self.consecutive_missed = 0
         answered = self._answered
         answered[counter] = None
@@ -180,9 +212,16 @@ class ReplyPairing:
                 if len(self._expired) > REMEMBER_EXPIRED:
                     del self._expired[next(iter(self._expired))]
                 self.missed += 1
-                self.consecutive_missed += 1
                 self._on_missed(row)
-                self._check_dead(row.t_s)
+                self._unjudged.append(row)
+
+    def finish(self) -> None:
+        """No frame follows: every frame still pending is missed, and every miss is judged
+        (the last window was the bench's if the bench was late for it, else the
+        controller's)."""
+        self.expire(None)
+        if self._unjudged:
+            self._judge(0.0)
 
     def stop(self) -> bool:
         """The controller counts as stopped from now on, for a reason the caller records (a
@@ -194,17 +233,40 @@ class ReplyPairing:
 
     # -- the dead rule --------------------------------------------------------------------------
 
+    def _judge(self, next_error_s: float) -> None:
+        """The frames missed so far, now that the frame after them left ``next_error_s`` late:
+        the bench's where it was late for their window, else the controller's."""
+        period = self.builder.sample_period_s
+        rows, self._unjudged = self._unjudged, []
+        for i, row in enumerate(rows):
+            after = rows[i + 1].schedule_error_s if i + 1 < len(rows) else next_error_s
+            if bench_late(row.schedule_error_s, after, period):
+                self.missed_while_bench_late += 1
+            else:
+                self.consecutive_missed += 1
+            self._check_dead(row.t_s)
+
+    def silent_s(self) -> float:
+        """How long the controller has left the bench's frames unanswered, in sample windows of
+        its own misses in a row (judged)."""
+        return self.consecutive_missed * self.builder.sample_period_s
+
     def _check_dead(self, t_s: float) -> None:
         if self.dead:
             return
         gone = self._gone() if self._gone is not None else None
-        if gone is None and self.consecutive_missed < self.dead_after_missed:
+        # A hair under the limit: ten windows of 0.1 s add up to 0.9999999999999999 s.
+        silent = self.silent_s() >= self.dead_after_s * (1 - 1e-9) and self.consecutive_missed
+        counted = (self.dead_after_missed is not None
+                   and self.consecutive_missed >= self.dead_after_missed)
+        if gone is None and not silent and not counted:
             return
         if not self.answered and self._on_never_answered is not None:
             self._on_never_answered(gone)
         self.dead = True
         how = gone or (f"stopped answering: no ValveCmd for {self.consecutive_missed} consecutive "
-                       f"LoadCell frames{self._seen_by}" + self.foreign_note())
+                       f"LoadCell frames ({self.silent_s():.3g} s){self._seen_by}"
+                       + self.foreign_note())
         self.builder.controller_failures.append((t_s, how))
 
     def foreign_note(self) -> str:

@@ -25,6 +25,23 @@ def sleep_until(deadline: float, *, spin_s: float = 0.002) -> float:
             time.sleep(left - spin_s)
 
 
+class Clock:
+    """The wall clock the real-time loop reads and waits on: ``time.perf_counter``, ``time.sleep``
+    and :func:`sleep_until`. The one seam where a test puts a clock of its own (a host stall
+    injected at a chosen moment, deterministically, instead of a real sleep that races)."""
+
+    now = staticmethod(time.perf_counter)
+    sleep = staticmethod(time.sleep)
+
+    def sleep_until(self, deadline: float, *, spin_s: float = 0.002) -> float:
+        """Wait until ``now()`` reaches ``deadline``; return the time it woke."""
+        return sleep_until(deadline, spin_s=spin_s)
+
+
+#: The real one.
+WALL_CLOCK = Clock()
+
+
 #: The loop thread's CPUs before configure_realtime pinned it.
 _affinity_before: set[int] | None = None
 

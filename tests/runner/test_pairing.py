@@ -12,7 +12,7 @@ import pytest
 from hil.checks.builder import RecordBuilder
 from hil.observer import BusObserver
 from hil.protocol import LoadCell, Setpoint, ValveCmd, ValveMode, load_codec
-from hil.runner.pairing import DEAD_AFTER_MISSED, REMEMBER_EXPIRED, ReplyPairing
+from hil.runner.pairing import DEAD_AFTER_MISSED, DEAD_AFTER_S, REMEMBER_EXPIRED, ReplyPairing
 from hil.trace import TraceRow
 
 NAN = math.nan
@@ -33,14 +33,17 @@ def _cmd(counter: int, mode: ValveMode = ValveMode.REGULATE, fill: bool = False)
 class _Bench:
     """A pairing as the loop uses it: missed rows collected, one LoadCell per sample."""
 
-    def __init__(self, **kwargs):
-        self.builder = RecordBuilder("fast", 0.1, 2.0, 30.0)
+    def __init__(self, period_s: float = 0.1, **kwargs):
+        self.period_s = period_s
+        self.builder = RecordBuilder("fast", period_s, 2.0, 30.0)
         self.missed: list[TraceRow] = []
+        kwargs.setdefault("dead_after_missed", DEAD_AFTER_MISSED)
         self.pairing = ReplyPairing(self.builder, self.missed.append, **kwargs)
 
-    def send(self, k: int) -> None:
+    def send(self, k: int, late_s: float = 0.0) -> None:
         self.pairing.expire(k)
-        self.pairing.sent(k & 0xFF, _row(k * 0.1), sent_s=100.0 + k, k=k)
+        row = _row(k * self.period_s)._replace(schedule_error_s=late_s)
+        self.pairing.sent(k & 0xFF, row, sent_s=100.0 + k, k=k)
 
 
 def test_a_reply_answers_its_frame_and_resets_the_misses():
@@ -105,7 +108,8 @@ def test_the_controller_is_stopped_after_the_consecutive_misses_once():
     bench.send(DEAD_AFTER_MISSED + 1)  # the tenth consecutive miss
     assert bench.pairing.dead
     assert bench.builder.controller_failures == [(pytest.approx(DEAD_AFTER_MISSED * 0.1), (
-        f"stopped answering: no ValveCmd for {DEAD_AFTER_MISSED} consecutive LoadCell frames"))]
+        f"stopped answering: no ValveCmd for {DEAD_AFTER_MISSED} consecutive LoadCell frames "
+        "(1 s)"))]
     for k in range(DEAD_AFTER_MISSED + 2, DEAD_AFTER_MISSED + 30):
         bench.send(k)
     assert len(bench.builder.controller_failures) == 1  # recorded once
@@ -124,7 +128,8 @@ def test_the_dead_rule_takes_the_callers_word_and_its_threshold():
     assert not bench.pairing.dead
     bench.send(3)
     assert bench.builder.controller_failures == [(pytest.approx(0.2), (
-        "stopped answering: no ValveCmd for 3 consecutive LoadCell frames (seen on the bus)"))]
+        "stopped answering: no ValveCmd for 3 consecutive LoadCell frames (0.3 s) (seen on the "
+        "bus)"))]
 
     early = _Bench(gone=lambda: gone[0])
     early.send(0)
@@ -221,3 +226,70 @@ def test_a_bystander_counts_loadcells_out_of_sequence_as_foreign():
     assert _observe(both) == {"LoadCell": 30}
     # The same frame twice is no sequence either.
     assert _observe(sorted([*one, (5, 0.51)], key=lambda f: f[1])) == {"LoadCell": 1}
+
+
+def test_dead_is_a_time_not_a_count_at_any_rate():
+    """Real time has no count rule: the controller is stopped once its misses in a row add up
+    to DEAD_AFTER_S of sample windows: 10 frames at 10 Hz, 1000 at 1 kHz."""
+    for rate_hz in (10, 100, 1000):
+        bench = _Bench(period_s=1.0 / rate_hz, dead_after_missed=None)
+        bench.send(0)
+        assert bench.pairing.reply(_cmd(0), 100.0) is not None
+        frames = round(DEAD_AFTER_S * rate_hz)
+        for k in range(1, frames + 1):  # frames 1 .. frames-1 missed and judged
+            bench.send(k)
+        assert not bench.pairing.dead, rate_hz
+        bench.send(frames + 1)  # the frames-th miss in a row: DEAD_AFTER_S of silence
+        assert bench.pairing.dead, rate_hz
+        (t_s, how), = bench.builder.controller_failures
+        assert t_s == pytest.approx(frames / rate_hz)
+        assert f"no ValveCmd for {frames} consecutive LoadCell frames (1 s)" in how
+
+
+def test_ten_missed_replies_at_1khz_are_not_a_dead_controller():
+    bench = _Bench(period_s=0.001, dead_after_missed=None)
+    bench.send(0)
+    bench.pairing.reply(_cmd(0), 100.0)
+    for k in range(1, 60):  # 58 missed in a row: 58 ms, far below the watchdog
+        bench.send(k)
+    assert bench.pairing.consecutive_missed == 58
+    assert not bench.pairing.dead and not bench.builder.controller_failures
+
+
+def test_a_miss_in_a_window_the_bench_was_late_for_is_the_benchs():
+    """A host stall: the bench sends frames 5..24 late (a burst after the stall). Their misses,
+    and the miss of frame 4 whose window the late frame 5 closed, are the bench's: counted
+    apart, not in the controller's run of misses, which they neither lengthen nor reset."""
+    bench = _Bench(period_s=0.001, dead_after_missed=None, dead_after_s=0.005)
+    bench.send(0)
+    bench.pairing.reply(_cmd(0), 100.0)
+    bench.send(1)
+    bench.send(2)  # frame 1 missed: the controller's (both frames on time)
+    bench.send(3)
+    bench.send(4)
+    for k in range(5, 25):
+        bench.send(k, late_s=0.020 - (k - 5) * 0.001)  # the burst: each late by more than 0.1 ms
+    bench.send(25)
+    bench.pairing.finish()
+    assert bench.pairing.missed == 25
+    # Frames 1, 2, 3 (on time, their next frame on time) and 25 (the last): the controller's.
+    assert bench.pairing.missed_while_bench_late == 21  # frames 4 .. 24
+    assert bench.pairing.consecutive_missed == 4
+    # Five of its own in a row would be dead at 5 ms; the 21 the bench was late for do not
+    # count, so the controller is not.
+    assert not bench.pairing.dead
+
+
+def test_a_controller_silent_through_a_stall_is_still_dead():
+    bench = _Bench(period_s=0.001, dead_after_missed=None)
+    bench.send(0)
+    bench.pairing.reply(_cmd(0), 100.0)
+    for k in range(1, 1200):
+        bench.send(k, late_s=0.05 if 300 <= k < 320 else 0.0)
+    bench.pairing.finish()
+    assert bench.pairing.missed_while_bench_late == 21
+    assert bench.pairing.dead
+    (t_s, _), = bench.builder.controller_failures
+    # 1000 of its own misses: frames 1 .. 1021 less the 21 excused (299 .. 319), the 1000th at
+    # frame 1021.
+    assert t_s == pytest.approx(1.021)
