@@ -2,10 +2,12 @@
 
 Two measurements, each in a fresh child process so that neither sees the other's heap:
 
-- ``per-hour``: one fast run of the ``long-mission`` scenario (an hour at 10 Hz, KF stub on
-  the virtual bus, no files), with ``tracemalloc`` on: the record's size (its arrays), the
-  peak traced while the run ran and what is still traced once the run's result is held; and
-  RSS before and after.
+- ``per-hour``: fast runs of the ``long-mission`` scenario (10 Hz, KF stub on the virtual bus,
+  no files) of 5 s and of ``--hours``, each with ``tracemalloc`` on: the peak traced while the
+  run ran and what is still traced while its result is held. Per simulated hour is the
+  difference between the two over the difference in simulated time (what a run costs whatever
+  its length, imports and caches aside, is not per hour); also the record's own arrays, and
+  RSS before and after the long run.
 - ``runs``: ``--runs`` fast runs of ``paper-step`` one after the other in one process, RSS after
   each (``/proc/self/statm``), after a first 10 runs of warm-up (imports, caches, the allocator's
   arenas): growth = last RSS - RSS after warm-up.
@@ -48,28 +50,41 @@ def record_mb(record) -> float:
     return total / MB
 
 
-def per_hour(hours: float) -> dict:
+def _traced_run(duration_s: float):
     from hil.runner.run import RunOptions, run_bench
 
-    run_bench(RunOptions(scenario="paper-step", duration_s=5.0))  # imports, caches
     gc.collect()
-    rss0 = rss_mb()
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
     t0 = time.perf_counter()
-    result = run_bench(RunOptions(scenario="long-mission", duration_s=3600.0 * hours, seed=5))
+    result = run_bench(RunOptions(scenario="long-mission", duration_s=duration_s, seed=5))
     wall = time.perf_counter() - t0
     gc.collect()
     held, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    simulated_h = result.loop.record.duration_s / 3600.0
+    return result, wall, (held - base) / MB, (peak - base) / MB
+
+
+def per_hour(hours: float) -> dict:
+    from hil.runner.run import RunOptions, run_bench
+
+    run_bench(RunOptions(scenario="paper-step", duration_s=5.0))  # imports, caches
+    short, _, short_held, short_peak = _traced_run(5.0)
+    del short
+    gc.collect()
+    rss0 = rss_mb()
+    result, wall, held, peak = _traced_run(3600.0 * hours)
+    extra_h = (result.loop.record.duration_s - 5.0) / 3600.0
     return {
-        "simulated_h": simulated_h,
+        "simulated_h": result.loop.record.duration_s / 3600.0,
         "samples": result.loop.record.samples,
         "wall_s": wall,
-        "record_mb": record_mb(result.loop.record),
-        "held_mb_per_h": (held - base) / MB / simulated_h,
-        "peak_mb_per_h": (peak - base) / MB / simulated_h,
+        "record_mb_per_h": record_mb(result.loop.record) * 3600.0
+        / result.loop.record.duration_s,
+        "held_mb_per_h": (held - short_held) / extra_h,
+        "peak_mb_per_h": (peak - short_peak) / extra_h,
+        "short_held_mb": short_held,
+        "short_peak_mb": short_peak,
         "rss_growth_mb": rss_mb() - rss0,
         "verdict": result.verdict.value,
     }
@@ -128,9 +143,11 @@ def main() -> int:
     if args.only in (None, "per-hour"):
         f = _child("per-hour", args)
         print(f"per simulated hour (long-mission, 10 Hz, {f['samples']} samples, "
-              f"{f['wall_s']:.1f} s wall): record {f['record_mb'] / f['simulated_h']:.2f} MB/h, "
+              f"{f['wall_s']:.1f} s wall): record {f['record_mb_per_h']:.2f} MB/h, "
               f"held {f['held_mb_per_h']:.2f} MB/h, peak {f['peak_mb_per_h']:.2f} MB/h "
-              f"(tracemalloc); RSS +{f['rss_growth_mb']:.1f} MB; verdict {f['verdict']}")
+              f"(tracemalloc; a 5 s run: held {f['short_held_mb']:.2f} MB, peak "
+              f"{f['short_peak_mb']:.2f} MB); RSS +{f['rss_growth_mb']:.1f} MB during the long "
+              f"run; verdict {f['verdict']}")
     if args.only in (None, "runs"):
         f = _child("runs", args)
         print(f"{f['runs']} paper-step runs in one process ({f['wall_s']:.1f} s): RSS "

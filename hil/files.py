@@ -80,10 +80,15 @@ def read_bytes(path: str | Path, what: str, *, max_bytes: int = MAX_TEXT_BYTES) 
                           source=str(path)) from None
     with os.fdopen(fd, "rb") as handle:
         try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
+            info = os.fstat(fd)
+            if not stat.S_ISREG(info.st_mode):
                 raise ConfigError(f"is no longer a regular file; expected {what}",
                                   source=str(path))
-            data = handle.read(max_bytes + 1)
+            # Sized by the file, not the cap: read(n) allocates n bytes first (16 MB a run
+            # for three small TOML files); one that grew meanwhile is read on to the cap.
+            data = handle.read(min(info.st_size, max_bytes) + 1)
+            if len(data) > info.st_size:
+                data += handle.read(max_bytes + 1 - len(data))
         except OSError as error:
             raise ConfigError(f"cannot be read ({error.strerror}); expected {what}",
                               source=str(path)) from None

@@ -422,7 +422,7 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         raise ConfigError(
             f"the 'record' section is not one hil run writes ({type(error).__name__}: "
             f"{error}); expected the keys of docs/report.md", source=str(report_path)) from None
-    builder.rows = rows
+    builder.extend(rows)
     unknown = [name for name, counts in (("bus.foreign_frames", builder.foreign_frames),
                                          ("bus.unsolicited_commands",
                                           builder.unsolicited_commands)) if counts is None]

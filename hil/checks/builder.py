@@ -1,13 +1,70 @@
-"""Builds a :class:`RunRecord` row by row while a run goes (or from a recorded trace)."""
+"""Builds a :class:`RunRecord` row by row while a run goes (or from a recorded trace).
+
+The rows are kept in columns, not as Python objects: one typed numpy array per
+:class:`~hil.trace.TraceRow` field (float64, bool for :data:`BOOL_COLUMNS`), in chunks of
+:data:`CHUNK_ROWS`. A row costs 91 bytes there (about 3.3 MB per simulated hour at 10 Hz) where a
+tuple of boxed floats cost over 500, and no chunk is copied to grow. On the way, the newest rows
+wait as tuples (at most :data:`_BATCH_ROWS`, one ``list.append`` each: the loop's cost per
+sample stays what it was) and then as float blocks, so that no single call converts more than a
+small batch (a real-time loop must not stall on it). ``builder.rows`` is still read by name and
+index (:class:`RowView`), and :meth:`RecordBuilder.build` hands the record the very arrays it
+merged (no second copy).
+"""
 
 from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from itertools import chain
 
 import numpy as np
 
 from hil.checks.record import RunRecord
 from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
 
-__all__ = ["BOOL_COLUMNS", "COLUMNS", "RecordBuilder", "TraceRow"]
+__all__ = ["BOOL_COLUMNS", "CHUNK_ROWS", "COLUMNS", "RecordBuilder", "RowView", "TraceRow"]
+
+#: Rows per typed chunk (7 minutes at 10 Hz, 4 s at 1 kHz).
+CHUNK_ROWS = 4096
+#: Rows that wait as tuples before they become one float block (about 0.1 ms to convert).
+_BATCH_ROWS = 256
+_BATCHES_PER_CHUNK = CHUNK_ROWS // _BATCH_ROWS
+_DTYPES = tuple(np.dtype(bool) if name in BOOL_COLUMNS else np.dtype(float) for name in COLUMNS)
+_NCOLS = len(COLUMNS)
+_tuple_new = tuple.__new__
+_chain = chain.from_iterable
+
+
+class RowView:
+    """``builder.rows``: the rows so far as a read-only sequence. An index gives a
+    :class:`~hil.trace.TraceRow`; a slice gives a 2-D float array (one column per
+    :data:`COLUMNS` name, booleans as 0/1), as ``np.asarray`` of a list of rows did."""
+
+    def __init__(self, builder: RecordBuilder):
+        self._builder = builder
+
+    def __len__(self) -> int:
+        return self._builder.samples
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            start, stop, step = index.indices(len(self))
+            data = self._builder.array(start, max(start, stop))
+            return data if step == 1 else data[::step]
+        n = len(self)
+        i = index + n if index < 0 else index
+        if not 0 <= i < n:
+            raise IndexError(f"row {index} of {n}")
+        values = self._builder.array(i, i + 1)[0]
+        return _tuple_new(TraceRow, (bool(v) if dtype.kind == "b" else float(v)
+                                     for v, dtype in zip(values, _DTYPES, strict=True)))
+
+    def __iter__(self) -> Iterator[TraceRow]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        data = self._builder.array(0, len(self))
+        return data if dtype is None else data.astype(dtype, copy=False)
 
 
 class RecordBuilder:
@@ -18,6 +75,9 @@ class RecordBuilder:
         sample_period_s: the load cell's period.
         initial_cylinder_air_kg: the supply at the start.
         initial_buoyancy_lbf: the chamber's buoyancy at the start.
+
+    One thread adds rows (the loop's); others may read them meanwhile (a dashboard): what they
+    read is a consistent prefix, taken from one reference the writer swaps whole.
     """
 
     def __init__(
@@ -31,7 +91,12 @@ class RecordBuilder:
         self.sample_period_s = sample_period_s
         self.initial_cylinder_air_kg = initial_cylinder_air_kg
         self.initial_buoyancy_lbf = initial_buoyancy_lbf
-        self.rows: list[TraceRow] = []
+        #: The rows so far, by index (a TraceRow) or slice (a float array).
+        self.rows = RowView(self)
+        self._pending: list[TraceRow] = []
+        # Everything a reader needs, swapped whole by the writer: (rows in typed chunks, their
+        # lengths, per field its typed chunks, the float blocks, rows in them, the tuples).
+        self._state: tuple = (0, (), tuple(() for _ in COLUMNS), (), 0, self._pending)
         self.valve_events: list[tuple[float, bool, bool]] = []
         self.heartbeats: list[float] = []
         self.counter_mismatches = 0
@@ -45,20 +110,96 @@ class RecordBuilder:
         self.controller_failures: list[tuple[float, str]] = []
         self.final_cylinder_air_kg = initial_cylinder_air_kg
 
+    @property
+    def samples(self) -> int:
+        """Rows so far."""
+        sealed, _, _, _, blocked, pending = self._state
+        return sealed + blocked + len(pending)
+
     def add_row(self, row: TraceRow) -> None:
-        """One sample."""
-        self.rows.append(row)
+        """One sample (the loop calls this once per sample)."""
+        pending = self._pending
+        pending.append(row)
+        if len(pending) >= _BATCH_ROWS:
+            self._to_block()
+
+    def extend(self, rows: Iterable[TraceRow]) -> None:
+        """Many samples (a recorded trace)."""
+        for row in rows:
+            self.add_row(row)
+
+    def _to_block(self) -> None:
+        """The waiting tuples become one float block; every CHUNK_ROWS, typed chunks."""
+        sealed, lengths, chunks, blocks, blocked, pending = self._state
+        if pending:
+            blocks = (*blocks, np.fromiter(_chain(pending), dtype=float,
+                                           count=len(pending) * _NCOLS).reshape(-1, _NCOLS))
+            blocked += len(pending)
+        self._pending = []
+        if len(blocks) >= _BATCHES_PER_CHUNK:
+            sealed, lengths, chunks = self._typed(sealed, lengths, chunks, blocks, blocked)
+            blocks, blocked = (), 0
+        self._state = (sealed, lengths, chunks, blocks, blocked, self._pending)
+
+    @staticmethod
+    def _typed(sealed, lengths, chunks, blocks, blocked):
+        data = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+        chunks = tuple((*per_field, data[:, j].astype(dtype))
+                       for j, (per_field, dtype) in enumerate(zip(chunks, _DTYPES, strict=True)))
+        return sealed + blocked, (*lengths, blocked), chunks
+
+    def _merge(self) -> None:
+        """Every row into typed columns, one array per field."""
+        self._to_block()
+        sealed, lengths, chunks, blocks, blocked, _ = self._state
+        if blocks:
+            sealed, lengths, chunks = self._typed(sealed, lengths, chunks, blocks, blocked)
+        if len(lengths) > 1:
+            chunks = tuple((np.concatenate(per_field),) for per_field in chunks)
+            lengths = (sealed,)
+        self._state = (sealed, lengths, chunks, (), 0, self._pending)
+
+    def column(self, name: str) -> np.ndarray:
+        """One field's values so far, typed (a new array)."""
+        j = COLUMNS.index(name)
+        return self.array()[:, j].astype(_DTYPES[j])
+
+    def array(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Rows ``start:stop`` as a 2-D float array, one column per :data:`COLUMNS` name."""
+        sealed, lengths, chunks, blocks, blocked, pending = self._state
+        waiting = len(pending)  # appended to meanwhile by the writer: read this many
+        total = sealed + blocked + waiting
+        stop = total if stop is None else min(stop, total)
+        out = np.empty((max(stop - start, 0), _NCOLS))
+        offset = 0
+        for c, length in enumerate(lengths):
+            lo, hi = max(start, offset), min(stop, offset + length)
+            if lo < hi:
+                for j in range(_NCOLS):
+                    out[lo - start:hi - start, j] = chunks[j][c][lo - offset:hi - offset]
+            offset += length
+        for block in blocks:
+            lo, hi = max(start, offset), min(stop, offset + block.shape[0])
+            if lo < hi:
+                out[lo - start:hi - start] = block[lo - offset:hi - offset]
+            offset += block.shape[0]
+        lo, hi = max(start, offset), min(stop, offset + waiting)
+        if lo < hi:
+            out[lo - start:hi - start] = np.array(pending[lo - offset:hi - offset], dtype=float)
+        return out
 
     def build(self, duration_s: float | None = None) -> RunRecord:
-        """The record of what was collected so far."""
-        columns = {}
-        data = list(zip(*self.rows, strict=True)) if self.rows else [()] * len(COLUMNS)
-        for name, values in zip(COLUMNS, data, strict=True):
-            dtype = bool if name in BOOL_COLUMNS else float
-            columns[name] = np.asarray(values, dtype=dtype)
+        """The record of what was collected so far (its arrays are the builder's own, merged:
+        neither side writes them again)."""
+        self._merge()
+        sealed, _, chunks, _, _, _ = self._state
+        columns = {
+            name: per_field[0] if per_field else np.empty(0, dtype=dtype)
+            for name, per_field, dtype in zip(COLUMNS, chunks, _DTYPES, strict=True)
+        }
         if duration_s is None:
             duration_s = (
-                float(columns["t_s"][-1]) + self.sample_period_s if self.rows else 0.0
+                float(columns["t_s"][-1]) + self.sample_period_s if sealed else 0.0
             )
         return self._record(columns, duration_s, self.final_cylinder_air_kg)
 
