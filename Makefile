@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean test-vcan
+.PHONY: demo test lint bench clean test-vcan soak
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,12 @@ test-vcan: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py
+
+# One real-time run of SOAK_S seconds at 10 Hz, RSS sampled every minute (bench/soak.py): RSS
+# growth <= 5 MB and no missed reply. An hour by default; not in CI.
+SOAK_S ?= 3600
+soak: $(STAMP)
+	$(BIN)/python bench/soak.py --duration $(SOAK_S)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build dist

@@ -69,7 +69,7 @@ def test_rows_read_by_index_and_slice_while_the_run_goes_on():
     half = builder.build()
     builder.add_row(rows[0])
     assert half.samples == len(rows) and len(builder.rows) == len(rows) + 1
-    assert all(_same(a, b) for a, b in zip(builder.rows, rows))
+    assert all(_same(a, b) for a, b in zip(list(builder.rows)[:len(rows)], rows, strict=True))
     np.testing.assert_array_equal(builder.column("fill"),
                                   [r.fill for r in rows] + [rows[0].fill])
 
