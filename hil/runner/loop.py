@@ -155,6 +155,7 @@ class _Run:
     # that a looped-back echo is told from another sender's frame on the same ID by content.
     sent_frames: dict[tuple[int, bytes], int] = field(default_factory=dict)
     sent_order: deque = field(default_factory=deque)
+    sent_window: dict[tuple[int, bytes], int] = field(default_factory=dict)  # sends remembered
     rejected: Counter = field(default_factory=Counter)
     last_rejection: str = ""  # why the last frame was rejected, for an error that needs it
     reaction_s: list[float] = field(default_factory=list)
@@ -415,13 +416,22 @@ class ClosedLoop:
         sent[key] = sent.get(key, 0) + 1
         order = run.sent_order
         order.append(key)
+        window = run.sent_window
+        window[key] = window.get(key, 0) + 1
         if len(order) > REMEMBER_SENT:
+            # The oldest send leaves the memory. Copies still expected of its key are at most
+            # the sends of it still remembered (echoes come back oldest first); an identical
+            # frame sent twice in the window (a LoadCell counter wraps every 256) whose first
+            # echo came must keep its second.
             old = order.popleft()
-            left = sent[old] - 1
-            if left:
-                sent[old] = left
+            still = window[old] - 1
+            if still:
+                window[old] = still
+                if sent.get(old, 0) > still:
+                    sent[old] = still
             else:
-                del sent[old]
+                del window[old]
+                sent.pop(old, None)
 
     def _own_echo(self, msg: can.Message) -> bool:
         """``msg``, on one of the bench's IDs, is a copy of a frame it sent (each copy once)."""
