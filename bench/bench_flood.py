@@ -1,0 +1,156 @@
+"""Capture under flood: does every frame of a saturated bus reach the log?
+
+In a throwaway network namespace holding only loopback (root), a separate flooding process
+sends ``--rate`` frames per second (8,000: a 1 Mbit/s bus's worth) on udp_multicast for
+``--seconds``, each on ID 0x7F0 carrying its own sequence number; meanwhile, in another process:
+
+- ``watch``: ``hil watch --log flood.blf --no-dashboard`` on that group;
+- ``bench``: a real-time ``hil run`` (KF stub as a process on the same group, 10 Hz) writing its
+  bus log, which records every frame the bench received that is not its own.
+
+Afterwards the log is read back with python-can: frames sent vs flood frames logged (distinct
+sequence numbers), and for the bench run its own schedule (lateness p99) and missed replies.
+
+Usage: ``.venv/bin/python bench/bench_flood.py [--rate 8000] [--seconds 60] [--mode watch,bench]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+GROUP = "239.74.163.11"
+FLOOD_ID = 0x7F0
+HIL = str(Path(sys.executable).with_name("hil"))
+
+
+def flood(rate: float, seconds: float) -> None:
+    """Send ``rate`` frames a second on absolute deadlines (a burst each millisecond)."""
+    import can
+
+    from hil.bus import open_bus
+
+    bus = open_bus(f"udp_multicast:{GROUP}")
+    per_ms = rate / 1000.0
+    sent = 0
+    start = time.perf_counter()
+    try:
+        while True:
+            now = time.perf_counter() - start
+            if now >= seconds:
+                break
+            due = int(now * 1000.0 * per_ms) + 1
+            while sent < due:
+                bus.send(can.Message(arbitration_id=FLOOD_ID, data=sent.to_bytes(8, "little"),
+                                     is_extended_id=False))
+                sent += 1
+            time.sleep(0.0005)
+    finally:
+        bus.shutdown()
+    print(json.dumps({"sent": sent, "seconds": time.perf_counter() - start}))
+
+
+def _logged(path: Path) -> tuple[int, int]:
+    import can
+
+    seqs = set()
+    frames = 0
+    for msg in can.LogReader(str(path)):
+        if msg.arbitration_id == FLOOD_ID:
+            frames += 1
+            seqs.add(int.from_bytes(bytes(msg.data), "little"))
+    return frames, len(seqs)
+
+
+def one(mode: str, rate: float, seconds: float) -> dict:
+    name = f"hil-flood-{uuid.uuid4().hex[:8]}"
+
+    def ip(*args: str) -> str:
+        return subprocess.run(["ip", *args], check=True, capture_output=True, text=True,
+                              timeout=30).stdout
+
+    ip("netns", "add", name)
+    try:
+        ip("-n", name, "link", "set", "lo", "up")
+        ip("-n", name, "link", "set", "lo", "multicast", "on")
+        ip("-n", name, "route", "add", "224.0.0.0/4", "dev", "lo")
+        links = ip("-n", name, "-o", "link")
+        assert [line.split(":")[1].strip() for line in links.splitlines()] == ["lo"]
+        prefix = ["ip", "netns", "exec", name]
+        with tempfile.TemporaryDirectory() as tmp:
+            if mode == "watch":
+                log = Path(tmp) / "flood.blf"
+                argv = [HIL, "watch", "--bus", f"udp_multicast:{GROUP}", "--no-dashboard",
+                        "--duration", str(seconds + 4), "--log", str(log)]
+            else:
+                log = Path(tmp) / "run" / "bus.blf"
+                argv = [HIL, "run", "--realtime", "--no-dashboard", "--bus",
+                        f"udp_multicast:{GROUP}", "--duration", str(seconds + 6), "--out",
+                        str(Path(tmp) / "run")]
+            receiver = subprocess.Popen([*prefix, *argv], stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)
+            time.sleep(2.0 if mode == "watch" else 3.0)
+            sender = subprocess.run([*prefix, sys.executable, __file__, "--flood", "--rate",
+                                     str(rate), "--seconds", str(seconds)],
+                                    capture_output=True, text=True, timeout=seconds + 60)
+            sent = json.loads(sender.stdout.strip().splitlines()[-1])
+            out, _ = receiver.communicate(timeout=seconds + 120)
+            frames, distinct = _logged(log)
+            figures = {"mode": mode, "sent": sent["sent"], "send_s": sent["seconds"],
+                       "logged": frames, "distinct": distinct, "exit": receiver.returncode,
+                       "tail": out.strip().splitlines()[-3:]}
+            if mode == "bench":
+                report = json.loads((Path(tmp) / "run" / "report.json").read_text())
+                checks = {c["name"]: c for c in report["checks"]}
+                figures["lateness_p99_us"] = checks["timing.bench_schedule_error_p99_us"][
+                    "value"]
+                figures["missed"] = checks["timing.missed_replies"]["value"]
+                figures["missed_bench_late"] = checks["timing.missed_while_bench_late"]["value"]
+                figures["verdict"] = report["verdict"]
+            return figures
+    finally:
+        subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--rate", type=float, default=8000.0)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--mode", default="watch,bench")
+    parser.add_argument("--flood", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.flood:
+        flood(args.rate, args.seconds)
+        return 0
+    if os.geteuid() != 0:
+        print("skipped: needs root for a private network namespace")
+        return 0
+    from machine import describe
+
+    print(describe(), f"load average {os.getloadavg()[0]:.1f}")
+    for mode in args.mode.split(","):
+        f = one(mode, args.rate, args.seconds)
+        lost = f["sent"] - f["distinct"]
+        line = (f"{mode}: sent {f['sent']} in {f['send_s']:.1f} s "
+                f"({f['sent'] / f['send_s']:.0f}/s), logged {f['logged']} "
+                f"({f['distinct']} distinct): lost {lost}")
+        if mode == "bench":
+            line += (f"; bench lateness p99 {f['lateness_p99_us']:.1f} µs, missed replies "
+                     f"{f['missed']:g} + {f['missed_bench_late']:g} while late; verdict "
+                     f"{f['verdict']}")
+        print(line, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
