@@ -40,6 +40,7 @@ from hil.errors import ConfigError
 
 __all__ = [
     "BENCH_SELF_CHECK",
+    "BENCH_SELF_CHECKS",
     "DEFAULT_LIMITS",
     "RUN_DEADBAND",
     "SPECS",
@@ -75,6 +76,9 @@ _FOLLOW_DEADBAND: dict[str, FollowsDeadband] = {
 BENCH_SELF_CHECK = "timing.bench_schedule_error_p99_us"
 #: ``faults.recovery_s`` is judged by the settling limit unless given one of its own.
 SETTLING, RECOVERY = "stability.max_settling_time_s", "faults.recovery_s"
+#: Every check that judges the bench rather than the controller: its schedule, and replies
+#: missed in windows it was late for (a host stall). Any of them failed: inconclusive.
+BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late"})
 
 
 class Verdict(StrEnum):
@@ -155,7 +159,7 @@ def verdict(
     if incomplete:
         return Verdict.INCOMPLETE
     failed = {m.name for m in measurements if m.outcome is Outcome.FAIL}
-    if BENCH_SELF_CHECK in failed:
+    if failed & BENCH_SELF_CHECKS:
         return Verdict.INCONCLUSIVE
     if failed:
         return Verdict.FAIL

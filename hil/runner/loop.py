@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -46,7 +45,7 @@ from hil.protocol import (
 )
 from hil.protocol.contract import unjudged_checks
 from hil.runner.pairing import DEAD_AFTER_MISSED, ReplyPairing
-from hil.runner.realtime import sleep_until
+from hil.runner.realtime import WALL_CLOCK, Clock
 from hil.scenarios import Scenario
 from hil.sensors.loadcell import LoadCell as LoadCellSensor
 from hil.trace import TraceRow
@@ -80,8 +79,10 @@ class LoopOptions:
         fast: simulated time in lock-step (True) or wall-clock real time (False).
         controller_latency_s: fast only: when after the sample a reply takes effect.
         reply_timeout_s: fast only: wall-clock wait for each reply.
-        dead_after_missed: consecutive missed replies after which the controller is reported as
-            stopped (fast: the rest of the run no longer waits for it).
+        dead_after_missed: fast only: consecutive missed replies (each a whole reply timeout of
+            wall clock) after which the controller is reported as stopped and the rest of the
+            run no longer waits for it. Both clocks also apply the pairing's time rule
+            (:data:`hil.runner.pairing.DEAD_AFTER_S`), which alone decides in real time.
         setpoint_period_s: Setpoint frames go out on every change and at least this often.
         spin_s: realtime only: the last part before a deadline is spent spinning, not sleeping.
     """
@@ -161,6 +162,7 @@ class _Run:
     # that a looped-back echo is told from another sender's frame on the same ID by content.
     sent_frames: dict[tuple[int, bytes], int] = field(default_factory=dict)
     sent_order: deque = field(default_factory=deque)
+    sent_window: dict[tuple[int, bytes], int] = field(default_factory=dict)  # sends remembered
     rejected: Counter = field(default_factory=Counter)
     last_rejection: str = ""  # why the last frame was rejected, for an error that needs it
     reaction_s: list[float] = field(default_factory=list)
@@ -192,6 +194,8 @@ class ClosedLoop:
         controller_gone: returns why the controller is gone (a process that exited), or None.
         faults: the run's fault windows, for the record and a dashboard (they act through the
             sensor and the plant the runner wrapped, :mod:`hil.faults`).
+        clock: the wall clock the loop reads and sleeps on (default: the real one); a test
+            injects a host stall through it.
     """
 
     # What a dashboard reads besides the above (hil.dashboard.source.DashboardSource).
@@ -215,6 +219,7 @@ class ClosedLoop:
         on_sample: Callable[[TraceRow], None] | None = None,
         controller_gone: Callable[[], str | None] | None = None,
         faults: FaultSchedule | None = None,
+        clock: Clock | None = None,
     ):
         self.scenario = scenario
         self.model = model
@@ -227,6 +232,8 @@ class ClosedLoop:
         self.on_sample = on_sample
         self.controller_gone = controller_gone
         self.faults = faults or FaultSchedule()
+        self.clock = clock or WALL_CLOCK
+        self._now = self.clock.now
         #: The limits the run will be judged by (set by the runner); a dashboard reads them.
         self.limits: dict[str, float] = dict(scenario.limit_overrides())
         self._run: _Run | None = None
@@ -284,7 +291,7 @@ class ClosedLoop:
         pairing = ReplyPairing(
             builder,
             self._finish,
-            dead_after_missed=opts.dead_after_missed,
+            dead_after_missed=opts.dead_after_missed if opts.fast else None,
             gone=self.controller_gone,
             on_never_answered=self._never_answered if opts.fast else None,
             contract=contract,
@@ -294,7 +301,7 @@ class ClosedLoop:
         last_setpoint: tuple[float, float] | None = None
         last_setpoint_t = -math.inf
         aborted = False
-        wall_start = time.perf_counter()
+        wall_start = self._now()
         self._run = run = _Run(builder, pairing, state, t0=wall_start,
                                wire_anchor=(0.0, wall_start))
         # A bus-fault seam (hil.faults.bus) says which LoadCell frames went out valid, and with
@@ -340,7 +347,7 @@ class ClosedLoop:
                     reading.motors_running))
                 run.loadcells_packed_raw += raw
                 if not opts.fast:
-                    sleep_until(deadline, spin_s=self._spin_s)
+                    self.clock.sleep_until(deadline, spin_s=self._spin_s)
                 sent_wall = self._send_message(frame, t)
                 fill, vent = run.valves
                 # The row as it reads if no reply comes; the reply fills in its own fields.
@@ -376,13 +383,13 @@ class ClosedLoop:
             else:
                 if not opts.fast:
                     self._receive_until(run.t0 + samples * period)
-            pairing.expire(samples + 1)
+            pairing.finish()
             self._advance_to(samples * period if not aborted else run.state.t_s)
         except KeyboardInterrupt:
             aborted = True
-            pairing.expire(None)
+            pairing.finish()
         if run.bus_failure is not None:
-            time.sleep(0.2)  # the run is over: a dying process may now take its moment
+            self.clock.sleep(0.2)  # the run is over: a dying process may now take its moment
         self._settle_bus_failure(final=True)
         builder.final_cylinder_air_kg = run.state.cylinder_air_kg
         record = builder.build(None if aborted else self.scenario.duration_s)
@@ -393,7 +400,7 @@ class ClosedLoop:
             frames_sent=run.sent,
             frames_received=run.received,
             aborted=aborted,
-            wall_s=time.perf_counter() - wall_start,
+            wall_s=self._now() - wall_start,
             reaction_s=run.reaction_s,
             late_replies=pairing.late_replies,
             own_frames_seen=run.own_frames_seen,
@@ -453,13 +460,22 @@ class ClosedLoop:
         sent[key] = sent.get(key, 0) + 1
         order = run.sent_order
         order.append(key)
+        window = run.sent_window
+        window[key] = window.get(key, 0) + 1
         if len(order) > REMEMBER_SENT:
+            # The oldest send leaves the memory. Copies still expected of its key are at most
+            # the sends of it still remembered (echoes come back oldest first); an identical
+            # frame sent twice in the window (a LoadCell counter wraps every 256) whose first
+            # echo came must keep its second.
             old = order.popleft()
-            left = sent[old] - 1
-            if left:
-                sent[old] = left
+            still = window[old] - 1
+            if still:
+                window[old] = still
+                if sent.get(old, 0) > still:
+                    sent[old] = still
             else:
-                del sent[old]
+                del window[old]
+                sent.pop(old, None)
 
     def _own_echo(self, msg: can.Message) -> bool:
         """``msg``, on one of the bench's IDs, is a copy of a frame it sent (each copy once)."""
@@ -475,7 +491,7 @@ class ClosedLoop:
         """Send ``msg``; return the wall time just before it went to the bus."""
         msg.timestamp = t_s
         msg.is_rx = False  # so the bus log tells the bench's frames from the controller's
-        wall = time.perf_counter()
+        wall = self._now()
         run = self._run
         if run.bus_dead:
             return wall
@@ -501,9 +517,9 @@ class ClosedLoop:
         run = self._run
         if run.bus_dead:
             if timeout > 0 and not self.options.fast:
-                time.sleep(timeout)
+                self.clock.sleep(timeout)
             return None
-        deadline = time.perf_counter() + timeout
+        deadline = self._now() + timeout
         while True:
             try:
                 msg = self.bus.recv(timeout=timeout)
@@ -513,10 +529,10 @@ class ClosedLoop:
                 streak = run.recv_errors
                 if self._bus_error(streak, error):
                     return None
-                timeout = deadline - time.perf_counter()
+                timeout = deadline - self._now()
                 if streak.streak >= streak.after_errors and timeout > 0:
-                    time.sleep(min(_ERROR_BACKOFF_S, timeout))
-                    timeout = deadline - time.perf_counter()
+                    self.clock.sleep(min(_ERROR_BACKOFF_S, timeout))
+                    timeout = deadline - self._now()
                 if timeout <= 0:
                     return None
                 continue
@@ -528,7 +544,7 @@ class ClosedLoop:
         """Count one transport error; True (and the bus failed) once errors keep coming."""
         run = self._run
         run.rejected["bus_errors"] += 1
-        if not streak.error(time.perf_counter()):
+        if not streak.error(self._now()):
             return False
         self._bus_failed(
             f"the bus failed: {streak.streak} errors in a row over "
@@ -606,7 +622,7 @@ class ClosedLoop:
         # says whether it answered anything, and marks the event it made if not.
         event = self._apply(frame.fill, frame.vent, apply_at)
         if not fast:
-            run.reaction_s.append(time.perf_counter() - wall)
+            run.reaction_s.append(self._now() - wall)
         # After the plant has the command: the bookkeeping is not part of the reaction time.
         answered = run.pairing.reply(frame, wall, event=event)
         if answered is None:
@@ -642,13 +658,13 @@ class ClosedLoop:
         """Fast mode: wait (wall clock) for the ValveCmd echoing ``counter``."""
         pairing = self._run.pairing
         timeout = 0.0 if pairing.dead else self.options.reply_timeout_s
-        deadline = time.perf_counter() + timeout
+        deadline = self._now() + timeout
         while True:
-            remaining = deadline - time.perf_counter()
+            remaining = deadline - self._now()
             msg = self._recv(max(remaining, 0.0))
             if msg is None:
                 break
-            if self._handle(msg, time.perf_counter()) == counter:
+            if self._handle(msg, self._now()) == counter:
                 # A heartbeat is sent before the reply, so it has been handled already; any
                 # other frame waits for the next sample instead of costing a poll here.
                 return
@@ -657,12 +673,12 @@ class ClosedLoop:
     def _receive_until(self, deadline_wall: float) -> None:
         """Realtime: take frames as they come until ``deadline_wall``."""
         while True:
-            remaining = deadline_wall - time.perf_counter()
+            remaining = deadline_wall - self._now()
             if remaining <= 0:
                 return
             msg = self._recv(remaining)
             if msg is not None:
-                self._handle(msg, time.perf_counter())
+                self._handle(msg, self._now())
 
     def _never_answered(self, gone: str | None) -> None:
         """Fast mode: the dead rule fired before any LoadCell frame was answered."""
