@@ -28,7 +28,7 @@ from hil.bus import multicast
 from hil.checks import Outcome
 from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
-from hil.runner.controller import CONTROLLERS
+from hil.runner.controller import CONTROLLERS, LINKS
 from hil.runner.loop import CONTROLLER_LATENCY_S, ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
 from hil.scenarios import known_scenarios
@@ -55,6 +55,10 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         "slcan:/dev/ttyACM0@500000, socketcan:vcan0, udp_multicast:239.74.163.2; "
                         "default: in-process virtual bus (stub) or python-can's configuration. "
                         + multicast.BUS_HELP)
+    parser.add_argument("--link", choices=LINKS, default=None,
+                        help="where a stub controller runs: lockstep (stepped in the bench's "
+                        "thread; the default with --fast and no --bus), thread (on python-can's "
+                        "virtual bus; the default otherwise), process (on --bus)")
     parser.add_argument("--seed", type=seed, default=0, help="load-cell noise seed")
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="cut the scenario short after S seconds (at most a week)")
@@ -87,6 +91,7 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
         deadband_lbf=args.deadband,
         fast=args.fast,
         bus=args.bus,
+        link=getattr(args, "link", None),
         seed=args.seed,
         duration_s=args.duration,
         out_dir=out_dir,

@@ -1,5 +1,16 @@
 """The controller under test: where it runs and how the bench knows it is still there.
 
+Where a stub controller runs is its *link* (``hil run --link``, :data:`LINKS`):
+
+- ``lockstep`` (the default of a fast run with no ``--bus``): the firmware stub's logic stepped
+  in the bench's own thread behind a :class:`~hil.bus.lockstep.LockstepBus`; every frame still
+  goes through the codec as bytes, and the stub is built by the same ``ControllerNode``
+  constructor as on a thread, with the same wall clock for its heartbeat and watchdog.
+- ``thread``: the stub on a thread, on python-can's virtual bus (its real bus code).
+- ``process``: the stub as a separate process on the bus ``--bus`` names.
+
+In detail:
+
 - ``ma`` / ``kf`` on the in-process virtual bus: the firmware stub on a thread, on its own bus
   object of the same virtual channel (so it is a separate node, as on a real bus).
 - ``ma`` / ``kf`` on any other bus: the firmware stub as a separate process. With the bench spec
@@ -28,12 +39,47 @@ from firmware_stub.controllers import (
     DEFAULT_VENT_RATE_LBF_PER_S,
 )
 from hil.bus import open_bus
-from hil.errors import ControllerError
+from hil.bus.lockstep import LockstepBus
+from hil.errors import ConfigError, ControllerError
 from hil.protocol import Codec
 
 CONTROLLERS = ("ma", "kf", "external")
 #: Bench bus spec meaning: start the stub as an slcan adapter on a pty and open that.
 SLCAN_PTY = "slcan-pty"
+#: Where a stub controller runs: stepped in the bench's thread, on a thread, as a process.
+LINKS = ("lockstep", "thread", "process")
+
+
+def resolve_link(link: str | None, bus_spec: str | None, controller: str, fast: bool) -> str:
+    """The link a run uses (:data:`LINKS`, or ``external``); ``None`` picks the default:
+    ``lockstep`` for a fast run of a stub with no bus, else what the bus spec implies.
+
+    Raises:
+        ConfigError: a link the other options rule out, naming ``--link``.
+    """
+    if controller == "external":
+        if link is not None:
+            raise ConfigError(f"got {link!r}; an external controller is already on its bus, "
+                              "the bench does not start it", field="--link")
+        return "external"
+    virtual = bus_spec is None or bus_spec.startswith("virtual")
+    if link is None:
+        if bus_spec is None:
+            return "lockstep" if fast else "thread"
+        return "thread" if virtual else "process"
+    if link not in LINKS:
+        raise ConfigError(f"got {link!r}; expected one of {', '.join(LINKS)}", field="--link")
+    if link == "lockstep" and (bus_spec is not None or not fast):
+        raise ConfigError(
+            "lockstep steps the stub inside the bench, in simulated time: it takes --fast and "
+            f"no --bus (got {'--bus ' + bus_spec if bus_spec else '--realtime'})", field="--link")
+    if link == "thread" and not virtual:
+        raise ConfigError(f"a stub on a thread is on the in-process virtual bus; got --bus "
+                          f"{bus_spec} (use --link process, or no --link)", field="--link")
+    if link == "process" and virtual:
+        raise ConfigError("a stub process needs a bus other processes can reach: --bus "
+                          "slcan-pty, udp_multicast:GROUP or socketcan:IFACE", field="--link")
+    return link
 
 
 @dataclass(frozen=True)
@@ -103,6 +149,40 @@ class StubThread(ControllerUnderTest):
             error = self._node.error
             return f"stub thread stopped ({error})" if error else "stub thread stopped"
         return None
+
+
+class StubLockstep(ControllerUnderTest):
+    """The firmware stub stepped in the bench's thread: the frames the bench sends on
+    :attr:`bus` go to the stub's logic at once, and its answers wait for the bench's next recv.
+
+    The node is built by the same :class:`~firmware_stub.node.ControllerNode` constructor as on
+    a thread (estimator, Kalman rates, heartbeat count, the wall clock at start); only the loop
+    that would serve it on a thread is the bus's stepping instead.
+    """
+
+    def __init__(self, settings: StubSettings, codec: Codec, channel: str = "lockstep"):
+        from firmware_stub.node import ControllerNode
+
+        self.description = f"firmware stub '{settings.controller}' in lock-step (no thread)"
+        self.bus = LockstepBus(channel)
+        node = ControllerNode(
+            self.bus,
+            controller=settings.controller,
+            deadband_lbf=settings.deadband_lbf,
+            kf_fill_rate_lbf_per_s=settings.kf_fill_rate_lbf_per_s,
+            kf_vent_rate_lbf_per_s=settings.kf_vent_rate_lbf_per_s,
+            codec=codec,
+            sample_period_s=settings.sample_period_s,
+            clock=self.bus.clock,
+        )
+        self.bus.connect(node.logic)
+
+    def stop(self) -> None:
+        self.bus.shutdown()
+
+    def gone(self) -> str | None:
+        error = self.bus.node_error
+        return f"stub stopped ({error})" if error else None
 
 
 class StubProcess(ControllerUnderTest):
@@ -227,15 +307,20 @@ virtual_channel.count = 0  # type: ignore[attr-defined]
 
 
 def open_bench_bus(
-    bus_spec: str | None, controller: str, settings: StubSettings, codec: Codec
+    bus_spec: str | None, controller: str, settings: StubSettings, codec: Codec,
+    link: str | None = None,
 ) -> tuple[can.BusABC, ControllerUnderTest, str]:
     """Open the bench's bus and put the controller on it; return (bus, controller, spec used).
 
-    With no spec and a stub controller, the in-process virtual bus is used.
+    With no spec and a stub controller, the in-process virtual bus is used, unless ``link`` is
+    ``lockstep`` (:func:`resolve_link` gives the default).
     """
     if controller not in CONTROLLERS:
         raise ControllerError(f"--controller must be one of {', '.join(CONTROLLERS)}, "
                               f"got {controller!r}")
+    if link == "lockstep":
+        lockstep = StubLockstep(settings, codec)
+        return lockstep.bus, lockstep, "lockstep"
     if controller == "external":
         if bus_spec == SLCAN_PTY:
             raise ControllerError("slcan-pty starts the firmware stub; an external controller "

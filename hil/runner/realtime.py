@@ -121,15 +121,21 @@ def short_gil_switch(interval_s: float = 0.00005) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def gc_paused() -> Iterator[None]:
-    """Keep the cyclic garbage collector out of the loop: collect once, freeze, disable."""
+def gc_paused(*, collect: bool = True) -> Iterator[None]:
+    """Keep the cyclic garbage collector out of the loop: collect once, freeze, disable.
+
+    ``collect=False`` (simulated time) only disables it: a full collection and freeze cost a
+    fast run 7-15 ms, a tenth of the whole run, to spare it pauses that cannot make it late.
+    """
     was_enabled = gc.isenabled()
-    gc.collect()
-    gc.freeze()
+    if collect:
+        gc.collect()
+        gc.freeze()
     gc.disable()
     try:
         yield
     finally:
-        gc.unfreeze()
+        if collect:
+            gc.unfreeze()
         if was_enabled:
             gc.enable()

@@ -32,7 +32,7 @@ from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import Codec, load_codec
-from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus
+from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus, resolve_link
 from hil.runner.loop import (
     CONTROLLER_LATENCY_S,
     REPLY_TIMEOUT_S,
@@ -64,8 +64,11 @@ class RunOptions:
         deadband_lbf: the deadband sent to the controller (default: the scenario's).
         fast: simulated time (True) or real time (False).
         bus: a bus spec (``virtual:x``, ``slcan-pty``, ``udp_multicast:...``, ``socketcan:...``),
-            or None for the in-process virtual bus (stub controllers) or python-can's own
+            or None for the in-process link (stub controllers) or python-can's own
             configuration (external controllers).
+        link: where a stub controller runs (:data:`hil.runner.controller.LINKS`): ``lockstep``
+            (stepped in the bench's thread, the default of a fast run with no bus), ``thread``
+            (on python-can's virtual bus) or ``process`` (on ``bus``); None picks the default.
         seed: the load cell's noise seed.
         duration_s: cut the scenario short.
         out_dir: where to write the files; None writes none.
@@ -81,6 +84,7 @@ class RunOptions:
     deadband_lbf: float | None = None
     fast: bool = True
     bus: str | None = None
+    link: str | None = None
     seed: int = 0
     duration_s: float | None = None
     out_dir: Path | None = None
@@ -182,15 +186,16 @@ def run_bench(
     if not 0 <= options.controller_latency_s <= 1.0:
         raise ConfigError(f"got {options.controller_latency_s * 1e3:g} ms; expected 0 to 1000 ms",
                           field="--latency-ms")
+    link = resolve_link(options.link, options.bus, options.controller, options.fast)
     settings = StubSettings(
         options.controller if options.controller != "external" else "kf", deadband,
         options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s)
     limits = {**scenario.limit_overrides(), **options.limits}
-    # Simulated time: bench and stub thread on one core (entered before the stub thread starts,
-    # so that it inherits it).
-    with one_core() if options.fast else contextlib.nullcontext():
+    # Simulated time with the stub on a thread: bench and stub on one core (entered before the
+    # stub thread starts, so that it inherits it). In lock-step there is no thread to hand to.
+    with one_core() if options.fast and link == "thread" else contextlib.nullcontext():
         return _run(options, scenario, deadband, model, sensor, codec, settings, limits, stop,
-                    on_loop)
+                    on_loop, link)
 
 
 def _run(
@@ -204,6 +209,7 @@ def _run(
     limits: dict[str, float],
     stop: threading.Event | None,
     on_loop: Callable[[ClosedLoop], None] | None,
+    link: str,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
     created = _missing_folders(options.out_dir) if options.out_dir else []
@@ -213,7 +219,7 @@ def _run(
     ) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(
-            options.bus, options.controller, settings, codec)
+            options.bus, options.controller, settings, codec, link)
     except BaseException:
         if recorder is not None:
             recorder.close()
@@ -239,7 +245,7 @@ def _run(
             # The loop thread gets a core to itself where there is more than one.
             scheduling = configure_realtime(pin_cpu=cpus[-1] if len(cpus) > 1 else None)
         try:
-            with gc_paused(), (
+            with gc_paused(collect=not options.fast), (
                 contextlib.nullcontext() if options.fast else short_gil_switch()
             ):
                 result = loop.run(stop)
@@ -257,7 +263,7 @@ def _run(
     outcome = verdict(measurements, aborted=result.aborted)
     report = build_report(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
-        result, scheduling, limits)
+        result, scheduling, limits, link)
     if recorder is not None:
         report["files"] = recorder.digests()
         if recorder.write_error is None:
@@ -337,6 +343,7 @@ def build_report(
     result: LoopResult,
     scheduling: list[str],
     limits: dict[str, float],
+    link: str | None = None,
 ) -> dict[str, Any]:
     """The ``report.json`` document (schema in ``docs/report.md``)."""
     record = result.record
@@ -351,7 +358,8 @@ def build_report(
                      "plant": scenario.plant, "duration_s": scenario.duration_s},
         "controller": {"kind": options.controller, "description": controller_description,
                        "deadband_lbf": deadband},
-        "bus": {"spec": bus_used, "log": options.bus_log if options.out_dir else None,
+        "bus": {"spec": bus_used, "link": link,
+                "log": options.bus_log if options.out_dir else None,
                 "frames_sent": result.frames_sent,
                 "frames_received": result.frames_received,
                 "rejected": dict(sorted(result.rejected.items())),
