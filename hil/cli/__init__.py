@@ -33,20 +33,32 @@ def _subcommand_modules() -> list[str]:
     return ["run", "sweep", "demo", "watch", "check", "replay", "report", "devices"]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser with every subcommand registered."""
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The top-level parser with every subcommand registered, or only ``only`` if it is one.
+
+    A command line that names its subcommand needs that one's module alone: the others import
+    what ``hil run`` does not use (a fast run's whole process is a third of a second).
+    """
     import importlib
 
     parser = _Parser(prog="hil", description=__doc__)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in _subcommand_modules():
+    names = _subcommand_modules()
+    for name in [only] if only in names else names:
         importlib.import_module(f"hil.cli.{name}").add_subparser(subparsers)
     return parser
 
 
+def _named_subcommand(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names first, if its first word is one (else None: all of them
+    are registered, so that help and a mistyped name read as always)."""
+    return argv[0] if argv and argv[0] in _subcommand_modules() else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hil`` console script."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_named_subcommand(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

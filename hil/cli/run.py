@@ -81,6 +81,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         "(.blf, .asc, .log, .csv, .trc, .mf4)")
     parser.add_argument("--no-dashboard", dest="dashboard", action="store_false", default=True,
                         help="plain progress lines instead of the live dashboard")
+    parser.add_argument("--html", choices=HTML_WHEN, default="auto",
+                        help="report.html: auto (drawn in the background after a fast run, "
+                        "before exiting after a real-time one), wait, background, or off "
+                        "(later: hil report DIR)")
     parser.set_defaults(func=_run)
 
 
@@ -117,6 +121,10 @@ def _default_out(args: argparse.Namespace) -> tuple[Path, list[Path]]:
             continue
         return candidate, [candidate, *created]
     raise FileExistsError(f"{base}: 999 folders of that name already")
+
+
+#: When ``hil run`` draws report.html (``--html``).
+HTML_WHEN = ("auto", "wait", "background", "off")
 
 
 #: The signals that stop a run like Ctrl-C does: the files are closed, the report says
@@ -235,9 +243,14 @@ def _run(args: argparse.Namespace) -> int:
             return exit_code(result.verdict)
         console.print(f"files: {out_dir}/report.json, trace.csv, {options.bus_log}",
                       highlight=False)
-        from hil.report import report_after_run  # report.html with plots, if matplotlib is there
+        html = getattr(args, "html", "auto")
+        if html != "off":
+            # With plots, if matplotlib is there. After a fast run, drawing them would take
+            # longer than the run: the page is drawn by a process of its own, from the files.
+            from hil.report import report_after_run
 
-        report_after_run(out_dir, console)
+            report_after_run(out_dir, console,
+                             background=html == "background" or (html == "auto" and args.fast))
     if received:
         name = signal.Signals(received[0]).name
         console.print(f"hil run: stopped by {name}", highlight=False)

@@ -266,8 +266,13 @@ def write_sweep_report(sweep: dict[str, Any], out: str | Path) -> Path:
     return out
 
 
-def report_after_run(out_dir: str | Path | None, console: Any = None) -> Path | None:
+def report_after_run(
+    out_dir: str | Path | None, console: Any = None, *, background: bool = False
+) -> Path | None:
     """``hil run``'s last step: write ``DIR/report.html`` if matplotlib is there.
+
+    ``background``: start a process that draws it (:mod:`hil.report.background`) and return
+    at once, without waiting for the page.
 
     Never raises: a report that cannot be drawn is said, not fatal to the run's exit code.
     """
@@ -278,6 +283,14 @@ def report_after_run(out_dir: str | Path | None, console: Any = None) -> Path | 
         say("report.html not written: plots need matplotlib (pip install 'vbs-hil[plot]'); "
             f"later: hil report {out_dir}")
         return None
+    if background:
+        from hil.report import background as drawing
+
+        path = Path(out_dir) / REPORT_HTML
+        if drawing.start(out_dir):
+            say(f"report: {path} (being drawn in the background, ready in a second or two; "
+                f"or now: hil report {out_dir})")
+            return path
     try:
         path = write_run_report(out_dir)
     except Exception as error:  # the run itself is done: a report that fails is only said

@@ -319,8 +319,10 @@ def open_bench_bus(
         raise ControllerError(f"--controller must be one of {', '.join(CONTROLLERS)}, "
                               f"got {controller!r}")
     if link == "lockstep":
-        lockstep = StubLockstep(settings, codec)
-        return lockstep.bus, lockstep, "lockstep"
+        # Named like a virtual channel, so that a report tells one run's link from another's.
+        channel = virtual_channel()
+        lockstep = StubLockstep(settings, codec, channel)
+        return lockstep.bus, lockstep, f"lockstep:{channel}"
     if controller == "external":
         if bus_spec == SLCAN_PTY:
             raise ControllerError("slcan-pty starts the firmware stub; an external controller "

@@ -25,7 +25,7 @@ def test_fast_runs_spread_over_workers_each_on_its_own_channel(pytester):
     result.assert_outcomes(passed=4)
     buses = [json.loads(props["hil:run"])["description"].rsplit("bus ", 1)[1]
              for props in junit_properties(pytester.path / "junit.xml").values()]
-    assert len(set(buses)) == 4, buses  # virtual:hil-<pid>-<n>: one channel per run
+    assert len(set(buses)) == 4, buses  # lockstep:hil-<pid>-<n>: one link per run
     assert len({bus.split("-")[1] for bus in buses}) == 2, buses  # in two worker processes
 
 

@@ -20,7 +20,7 @@ def test_the_docs_example_failing_names_the_check_its_value_limit_and_time(pytes
     # The assertion message: the run, then each failed check with value, unit, limit and when.
     result.stdout.fnmatch_lines([
         "E * hil run paper-step (controller ma, deadband ±1.25 lbf, seed 0, fast clock, bus "
-        "virtual:*): verdict fail",
+        "lockstep:*): verdict fail",
         "E * stability.limit_cycle_segments = * count (limit <= 0): FAIL at t = * s; hold at "
         "* oscillates: *",
         "E * valves.max_opens_per_min = * 1/min (limit <= 10): FAIL at t = * s; * valve "
