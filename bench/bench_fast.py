@@ -109,12 +109,16 @@ def processes(rounds: int, before: str | None) -> None:
         against = f"`{before} run`" if before else "`--link thread --html wait`"
         print(f"| `hil run` {label}, whole process | {a:.2f} s | {b:.2f} s ({against}) "
               f"| {ratio:.2f}× |")
-    demo = [HIL, "demo"]
-    a, b, ratio = (_pairs(rounds, _process(demo), _process([before, "demo"])) if before
-                   else (*[statistics.median(_process(demo)(i) for i in range(rounds))] * 2,
-                         1.0))
-    print(f"| `hil demo`, whole process | {a:.2f} s | " + (f"{b:.2f} s | {ratio:.2f}× |"
-                                                          if before else " | |"))
+    demo = _process([HIL, "demo"])
+    if before:
+        a, b, ratio = _pairs(rounds, demo, _process([before, "demo"]))
+        print(f"| `hil demo` (`make demo`), whole process | {a:.2f} s | {b:.2f} s "
+              f"(`{before} demo`) | {ratio:.2f}× |")
+    else:
+        demo(0)
+        walls = [demo(i) for i in range(rounds)]
+        print(f"| `hil demo` (`make demo`), whole process | {statistics.median(walls):.2f} s "
+              "| | |")
 
 
 def main() -> None:

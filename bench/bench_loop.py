@@ -3,7 +3,8 @@
     .venv/bin/python bench/bench_loop.py [--quick]
 
 1. Simulated time: the paper's 315 s run through the in-process virtual bus (KF stub on a thread,
-   files written), best and median of several runs, as a multiple of real time (target ≥ 1000×).
+   ``--link thread``, files written), best and median of several runs, as a multiple of real
+   time (target ≥ 1000×). The lock-step link, a fast run's default, is ``bench_fast.py``'s.
 2. The whole 8-case sweep (MA and KF × 7, 5, 2.5, 1.25 lbf, one seed) across both cores
    (target ≤ 3 s of wall time).
 3. Real time at 100 Hz and 1 kHz load-cell rates: the bench's own LoadCell schedule error
@@ -52,7 +53,7 @@ def simulated(repeats: int, *, files: bool = True, one_core: bool = True) -> Non
         with tempfile.TemporaryDirectory() as tmp:
             for i in range(repeats):
                 start = time.perf_counter()
-                run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i,
+                run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i, link="thread",
                                      out_dir=Path(tmp) / str(i) if files else None))
                 walls.append(time.perf_counter() - start)
     finally:

@@ -12,21 +12,27 @@ Nothing here imports matplotlib until a plot is drawn, so the bench runs without
 
 from __future__ import annotations
 
-from hil.report.html import (
-    REPORT_HTML,
-    judge_and_write_run_report,
-    report_after_run,
-    write_run_report,
-    write_sweep_report,
-)
-from hil.report.plots import PlotUnavailableError, have_matplotlib
+import importlib
+from typing import Any
 
-__all__ = [
-    "REPORT_HTML",
-    "PlotUnavailableError",
-    "have_matplotlib",
-    "judge_and_write_run_report",
-    "report_after_run",
-    "write_run_report",
-    "write_sweep_report",
-]
+#: Each name of the package, by the module that defines it: imported when first asked for, so
+#: that ``hil run`` starting the page's drawing does not import the report's modules itself.
+_WHERE = {
+    "REPORT_HTML": "hil.report.html",
+    "judge_and_write_run_report": "hil.report.html",
+    "write_run_report": "hil.report.html",
+    "write_sweep_report": "hil.report.html",
+    "report_after_run": "hil.report.after_run",
+    "PlotUnavailableError": "hil.report.plots",
+    "have_matplotlib": "hil.report.plots",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'hil.report' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_WHERE[name]), name)
+    globals()[name] = value  # once: later lookups (and a test's monkeypatch) see it plainly
+    return value

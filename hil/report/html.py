@@ -15,6 +15,10 @@ from typing import Any
 
 from hil.checks import Measurement, Verdict
 from hil.recorded import RecordedRun, load
+
+# hil run's last step lives there now (with the process that draws the page after a fast run);
+# kept importable from here.
+from hil.report.after_run import report_after_run  # noqa: F401
 from hil.report.plots import (
     PlotUnavailableError,
     error_plot,
@@ -264,37 +268,3 @@ def write_sweep_report(sweep: dict[str, Any], out: str | Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(page, encoding="utf-8")
     return out
-
-
-def report_after_run(
-    out_dir: str | Path | None, console: Any = None, *, background: bool = False
-) -> Path | None:
-    """``hil run``'s last step: write ``DIR/report.html`` if matplotlib is there.
-
-    ``background``: start a process that draws it (:mod:`hil.report.background`) and return
-    at once, without waiting for the page.
-
-    Never raises: a report that cannot be drawn is said, not fatal to the run's exit code.
-    """
-    say = console.print if console is not None else print
-    if out_dir is None or not (Path(out_dir) / "trace.csv").exists():
-        return None
-    if not have_matplotlib():
-        say("report.html not written: plots need matplotlib (pip install 'vbs-hil[plot]'); "
-            f"later: hil report {out_dir}")
-        return None
-    if background:
-        from hil.report import background as drawing
-
-        path = Path(out_dir) / REPORT_HTML
-        if drawing.start(out_dir):
-            say(f"report: {path} (being drawn in the background, ready in a second or two; "
-                f"or now: hil report {out_dir})")
-            return path
-    try:
-        path = write_run_report(out_dir)
-    except Exception as error:  # the run itself is done: a report that fails is only said
-        say(f"report.html not written: {error}")
-        return None
-    say(f"report: {path} (open it in a browser; it needs no network)")
-    return path

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 import os
 import platform
@@ -298,12 +299,19 @@ def _remove_setup_files(recorder: Recorder, created: list[Path]) -> None:
             folder.rmdir()
 
 
+@functools.cache
 def _versions() -> dict[str, str]:
+    # The libraries' own __version__ where they have one: reading four packages' metadata cost
+    # each run 6-12 ms (200 ms from a cold disk cache), a tenth of a fast run.
+    import can
+    import cantools
+
     out = {"python": platform.python_version()}
-    for name in ("vbs-hil", "python-can", "cantools", "numpy"):
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            out[name] = metadata.version(name)
-    return out
+    with contextlib.suppress(metadata.PackageNotFoundError):
+        out["vbs-hil"] = metadata.version("vbs-hil")
+    out.update({"python-can": can.__version__, "cantools": cantools.__version__,
+                "numpy": np.__version__})
+    return dict(out)
 
 
 def started_report(
@@ -394,5 +402,5 @@ def build_report(
         },
         "controller_failures": [{"t_s": t, "how": how} for t, how in record.controller_failures],
         "checks": [m.to_dict() for m in measurements],
-        "versions": _versions(),
+        "versions": dict(_versions()),
     }

@@ -9,7 +9,7 @@ import pytest
 
 from hil.cli import main
 from hil.report import have_matplotlib
-from hil.report.background import DRAWING_NAME, draw, report_digest
+from hil.report.after_run import DRAWING_NAME, draw, report_digest
 from hil.runner.run import RunOptions, run_bench
 
 pytestmark = pytest.mark.skipif(not have_matplotlib(), reason="reports need matplotlib")
