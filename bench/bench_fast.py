@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -53,13 +54,18 @@ def _pairs(rounds: int, a: Callable[[int], float], b: Callable[[int], float]):
     return statistics.median(got_a), statistics.median(got_b), ratio
 
 
-def _run(link: str, files: bool, tmp: Path, what: str) -> Callable[[int], float]:
+def _run(link: str, files: bool, tmp: Path, what: str,
+         cpu: list[float]) -> Callable[[int], float]:
+    """One paper run in this process: its wall time (``whole`` run_bench or the ``loop``);
+    the whole call's CPU seconds (every thread's) are appended to ``cpu``."""
     def once(i: int) -> float:
         out = tmp / f"{link}-{i}" if files else None
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         result = run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i, link=link,
                                       out_dir=out))
         whole = time.perf_counter() - start
+        if i:
+            cpu.append(time.process_time() - start_cpu)
         return whole if what == "whole" else result.loop.wall_s
     return once
 
@@ -70,11 +76,18 @@ def simulated(rounds: int) -> None:
         for what, files, label in (("whole", True, "whole run_bench, files written"),
                                    ("whole", False, "whole run_bench, no files"),
                                    ("loop", True, "loop alone (ClosedLoop.run)")):
-            lock, thread, ratio = _pairs(rounds, _run("lockstep", files, tmp, what),
-                                         _run("thread", files, tmp, what))
-            print(f"| paper 315 s KF ±1.25, {label} | {lock * 1e3:.0f} ms "
+            cpu_lock: list[float] = []
+            cpu_thread: list[float] = []
+            lock, thread, ratio = _pairs(rounds, _run("lockstep", files, tmp, what, cpu_lock),
+                                         _run("thread", files, tmp, what, cpu_thread))
+            print(f"| paper 315 s KF ±1.25, {label}: wall | {lock * 1e3:.0f} ms "
                   f"({PAPER_S / lock:,.0f}×) | {thread * 1e3:.0f} ms ({PAPER_S / thread:,.0f}×) "
                   f"| {ratio:.2f}× |")
+            if what == "whole":
+                a, b = statistics.median(cpu_lock), statistics.median(cpu_thread)
+                print(f"| paper 315 s KF ±1.25, {label}: CPU | {a * 1e3:.0f} ms "
+                      f"({PAPER_S / a:,.0f}×) | {b * 1e3:.0f} ms ({PAPER_S / b:,.0f}×) "
+                      f"| {b / a:.2f}× |")
 
 
 def sweep(rounds: int) -> None:
@@ -88,37 +101,52 @@ def sweep(rounds: int) -> None:
           f"lock-step | {statistics.median(walls):.2f} s (best {min(walls):.2f} s) | | |")
 
 
-def _process(argv: list[str]) -> Callable[[int], float]:
+def _cpu_children() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _process(argv: list[str], cpu: list[float] | None = None) -> Callable[[int], float]:
+    """One whole process, wall clock; its CPU seconds (user + system, its own children that it
+    waits for included, a detached report drawing not) are appended to ``cpu``."""
     def once(i: int) -> float:
         with tempfile.TemporaryDirectory() as out:
+            before = _cpu_children()
             start = time.perf_counter()
             subprocess.run([*argv, "--out", str(Path(out) / "run")] if argv[1] == "run"
                            else argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                            check=False)
-            return time.perf_counter() - start
+            wall = time.perf_counter() - start
+            if cpu is not None and i:
+                cpu.append(_cpu_children() - before)
+            return wall
     return once
 
 
 def processes(rounds: int, before: str | None) -> None:
-    run = [HIL, "run", "--no-dashboard"]
-    for label, extra in (("paper 315 s", []), ("10 s of paper-step", ["--duration", "10"])):
-        after = _process([*run, *extra])
-        old = ([before, "run", "--no-dashboard", *extra] if before
-               else [*run, *extra, "--link", "thread", "--html", "wait"])
-        a, b, ratio = _pairs(rounds, after, _process(old))
-        against = f"`{before} run`" if before else "`--link thread --html wait`"
-        print(f"| `hil run` {label}, whole process | {a:.2f} s | {b:.2f} s ({against}) "
-              f"| {ratio:.2f}× |")
-    demo = _process([HIL, "demo"])
-    if before:
-        a, b, ratio = _pairs(rounds, demo, _process([before, "demo"]))
-        print(f"| `hil demo` (`make demo`), whole process | {a:.2f} s | {b:.2f} s "
-              f"(`{before} demo`) | {ratio:.2f}× |")
-    else:
-        demo(0)
-        walls = [demo(i) for i in range(rounds)]
-        print(f"| `hil demo` (`make demo`), whole process | {statistics.median(walls):.2f} s "
-              "| | |")
+    cases = [("paper 315 s", [HIL, "run", "--no-dashboard"]),
+             ("10 s of paper-step", [HIL, "run", "--no-dashboard", "--duration", "10"]),
+             ("demo (`make demo`)", [HIL, "demo"])]
+    for label, argv in cases:
+        if before:
+            old = [before, *argv[1:]]
+            against = f"`{before}`"
+        elif argv[1] == "run":
+            old = [*argv, "--link", "thread", "--html", "wait"]
+            against = "`--link thread --html wait`"
+        else:
+            cpu: list[float] = []
+            once = _process(argv, cpu)
+            walls = [once(i) for i in range(rounds + 1)][1:]
+            print(f"| `hil demo` (`make demo`), whole process: wall / CPU | "
+                  f"{statistics.median(walls):.2f} s / {statistics.median(cpu):.2f} s | | |")
+            continue
+        cpu_a: list[float] = []
+        cpu_b: list[float] = []
+        a, b, ratio = _pairs(rounds, _process(argv, cpu_a), _process(old, cpu_b))
+        ca, cb = statistics.median(cpu_a), statistics.median(cpu_b)
+        print(f"| `hil {argv[1]}` {label}, whole process: wall / CPU | {a:.2f} s / {ca:.2f} s "
+              f"| {b:.2f} s / {cb:.2f} s ({against}) | {ratio:.2f}× / {cb / ca:.2f}× |")
 
 
 def main() -> None:
