@@ -58,7 +58,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--link", choices=LINKS, default=None,
                         help="where a stub controller runs: lockstep (stepped in the bench's "
                         "thread; the default with --fast and no --bus), thread (on python-can's "
-                        "virtual bus; the default otherwise), process (on --bus)")
+                        "virtual bus; the default with --realtime or a virtual --bus), process "
+                        "(on --bus; the default with any other bus)")
     parser.add_argument("--seed", type=seed, default=0, help="load-cell noise seed")
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="cut the scenario short after S seconds (at most a week)")

@@ -192,9 +192,9 @@ def run_bench(
         options.controller if options.controller != "external" else "kf", deadband,
         options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s)
     limits = {**scenario.limit_overrides(), **options.limits}
-    # Simulated time with the stub on a thread: bench and stub on one core (entered before the
-    # stub thread starts, so that it inherits it). In lock-step there is no thread to hand to.
-    with one_core() if options.fast and link == "thread" else contextlib.nullcontext():
+    # Simulated time: bench and stub thread on one core (entered before the stub thread starts,
+    # so that it inherits it). In lock-step there is no thread to hand to.
+    with one_core() if options.fast and link != "lockstep" else contextlib.nullcontext():
         return _run(options, scenario, deadband, model, sensor, codec, settings, limits, stop,
                     on_loop, link)
 
