@@ -126,7 +126,7 @@ def _process(argv: list[str], cpu: list[float] | None = None) -> Callable[[int],
 def processes(rounds: int, before: str | None) -> None:
     cases = [("paper 315 s", [HIL, "run", "--no-dashboard"]),
              ("10 s of paper-step", [HIL, "run", "--no-dashboard", "--duration", "10"]),
-             ("demo (`make demo`)", [HIL, "demo"])]
+             ("(`make demo`)", [HIL, "demo"])]
     for label, argv in cases:
         if before:
             old = [before, *argv[1:]]
