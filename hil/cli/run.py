@@ -30,7 +30,7 @@ from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
 from hil.errors import ConfigError
 from hil.faults import FaultSchedule, FaultWindow, parse_fault
-from hil.runner.controller import CONTROLLERS
+from hil.runner.controller import CONTROLLERS, LINKS
 from hil.runner.loop import CONTROLLER_LATENCY_S, ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
 from hil.scenarios import known_scenarios
@@ -66,6 +66,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         "slcan:/dev/ttyACM0@500000, socketcan:vcan0, udp_multicast:239.74.163.2; "
                         "default: in-process virtual bus (stub) or python-can's configuration. "
                         + multicast.BUS_HELP)
+    parser.add_argument("--link", choices=LINKS, default=None,
+                        help="where a stub controller runs: lockstep (stepped in the bench's "
+                        "thread; the default with --fast and no --bus), thread (on python-can's "
+                        "virtual bus; the default with --realtime or a virtual --bus), process "
+                        "(on --bus; the default with any other bus)")
     parser.add_argument("--seed", type=seed, default=0, help="load-cell noise seed")
     parser.add_argument("--dbc", metavar="FILE",
                         help="the controller's DBC (default: fixtures/vbs.dbc)")
@@ -120,6 +125,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         "(.blf, .asc, .log, .csv, .trc, .mf4)")
     parser.add_argument("--no-dashboard", dest="dashboard", action="store_false", default=True,
                         help="plain progress lines instead of the live dashboard")
+    parser.add_argument("--html", choices=HTML_WHEN, default="auto",
+                        help="report.html: auto (drawn in the background after a fast run, "
+                        "before exiting after a real-time one), wait, background, or off "
+                        "(later: hil report DIR)")
     parser.set_defaults(func=_run)
 
 
@@ -130,6 +139,7 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOpti
         deadband_lbf=args.deadband,
         fast=args.fast,
         bus=args.bus,
+        link=getattr(args, "link", None),
         seed=args.seed,
         duration_s=args.duration,
         out_dir=out_dir,
@@ -159,6 +169,10 @@ def _default_out(args: argparse.Namespace) -> tuple[Path, list[Path]]:
             continue
         return candidate, [candidate, *created]
     raise FileExistsError(f"{base}: 999 folders of that name already")
+
+
+#: When ``hil run`` draws report.html (``--html``).
+HTML_WHEN = ("auto", "wait", "background", "off")
 
 
 #: The signals that stop a run like Ctrl-C does: the files are closed, the report says
@@ -286,9 +300,14 @@ def _run(args: argparse.Namespace) -> int:
             return exit_code(result.verdict)
         console.print(f"files: {out_dir}/report.json, trace.csv, {options.bus_log}",
                       highlight=False)
-        from hil.report import report_after_run  # report.html with plots, if matplotlib is there
+        html = getattr(args, "html", "auto")
+        if html != "off":
+            # With plots, if matplotlib is there. After a fast run, drawing them would take
+            # longer than the run: the page is drawn by a process of its own, from the files.
+            from hil.report import report_after_run
 
-        report_after_run(out_dir, console)
+            report_after_run(out_dir, console,
+                             background=html == "background" or (html == "auto" and args.fast))
     if received:
         name = signal.Signals(received[0]).name
         console.print(f"hil run: stopped by {name}", highlight=False)

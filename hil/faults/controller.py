@@ -55,8 +55,9 @@ def check_controller_faults(schedule: FaultSchedule, bus_spec: str | None,
                               "both outlive (udp_multicast:239.74.163.2 inside a private "
                               "network namespace, or socketcan:vcan0)", source=where)
         if bus_spec is None or bus_spec.startswith("virtual"):
-            raise ConfigError("on the in-process virtual bus the firmware stub is a thread of "
-                              "the bench, which cannot be paused, killed or reset alone; run "
+            raise ConfigError("on the in-process virtual bus the firmware stub runs inside the "
+                              "bench (in lock-step or on a thread), which cannot be paused, "
+                              "killed or reset alone; run "
                               f"it as a process: {_PROCESS_BUSES}", source=where)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 import os
 import platform
@@ -37,7 +38,7 @@ from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import Codec, load_codec
-from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus
+from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus, resolve_link
 from hil.runner.loop import (
     CONTROLLER_LATENCY_S,
     REPLY_TIMEOUT_S,
@@ -69,8 +70,11 @@ class RunOptions:
         deadband_lbf: the deadband sent to the controller (default: the scenario's).
         fast: simulated time (True) or real time (False).
         bus: a bus spec (``virtual:x``, ``slcan-pty``, ``udp_multicast:...``, ``socketcan:...``),
-            or None for the in-process virtual bus (stub controllers) or python-can's own
+            or None for the in-process link (stub controllers) or python-can's own
             configuration (external controllers).
+        link: where a stub controller runs (:data:`hil.runner.controller.LINKS`): ``lockstep``
+            (stepped in the bench's thread, the default of a fast run with no bus), ``thread``
+            (on python-can's virtual bus) or ``process`` (on ``bus``); None picks the default.
         seed: the load cell's noise seed.
         duration_s: cut the scenario short.
         out_dir: where to write the files; None writes none.
@@ -91,6 +95,7 @@ class RunOptions:
     deadband_lbf: float | None = None
     fast: bool = True
     bus: str | None = None
+    link: str | None = None
     seed: int = 0
     duration_s: float | None = None
     out_dir: Path | None = None
@@ -216,16 +221,17 @@ def run_bench(
     if not 0 <= options.controller_latency_s <= 1.0:
         raise ConfigError(f"got {options.controller_latency_s * 1e3:g} ms; expected 0 to 1000 ms",
                           field="--latency-ms")
+    link = resolve_link(options.link, options.bus, options.controller, options.fast)
     settings = StubSettings(
         options.controller if options.controller != "external" else "kf", deadband,
         options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s,
         dbc=str(codec.path), mapping=str(codec.mapping_path))
     limits = {**scenario.limit_overrides(), **options.limits}
     # Simulated time: bench and stub thread on one core (entered before the stub thread starts,
-    # so that it inherits it).
-    with one_core() if options.fast else contextlib.nullcontext():
+    # so that it inherits it). In lock-step there is no thread to hand to.
+    with one_core() if options.fast and link != "lockstep" else contextlib.nullcontext():
         return _run(options, scenario, deadband, model, sensor, codec, settings, limits, stop,
-                    on_loop, faults)
+                    on_loop, faults, link)
 
 
 def _run(
@@ -240,6 +246,7 @@ def _run(
     stop: threading.Event | None,
     on_loop: Callable[[ClosedLoop], None] | None,
     faults: FaultSchedule,
+    link: str,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
     created = _missing_folders(options.out_dir) if options.out_dir else []
@@ -251,7 +258,7 @@ def _run(
     ) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(
-            options.bus, options.controller, settings, codec)
+            options.bus, options.controller, settings, codec, link)
     except BaseException:
         if recorder is not None:
             recorder.close()
@@ -282,7 +289,7 @@ def _run(
             # The loop thread gets a core to itself where there is more than one.
             scheduling = configure_realtime(pin_cpu=cpus[-1] if len(cpus) > 1 else None)
         try:
-            with gc_paused(), (
+            with gc_paused(collect=not options.fast), (
                 contextlib.nullcontext() if options.fast else short_gil_switch()
             ):
                 result = loop.run(stop)
@@ -300,7 +307,7 @@ def _run(
     outcome = verdict(measurements, aborted=result.aborted)
     report = build_report(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
-        result, scheduling, limits)
+        result, scheduling, limits, link)
     if hasattr(bus, "fault_counts"):
         report["bus"]["faults"] = bus.fault_counts()
     if recorder is not None:
@@ -344,12 +351,19 @@ def _protocol(options: RunOptions) -> dict[str, Any]:
             "reply_contract": codec.reply_contract}
 
 
+@functools.cache
 def _versions() -> dict[str, str]:
+    # The libraries' own __version__ where they have one: reading four packages' metadata cost
+    # each run 6-12 ms (200 ms from a cold disk cache), a tenth of a fast run.
+    import can
+    import cantools
+
     out = {"python": platform.python_version()}
-    for name in ("vbs-hil", "python-can", "cantools", "numpy"):
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            out[name] = metadata.version(name)
-    return out
+    with contextlib.suppress(metadata.PackageNotFoundError):
+        out["vbs-hil"] = metadata.version("vbs-hil")
+    out.update({"python-can": can.__version__, "cantools": cantools.__version__,
+                "numpy": np.__version__})
+    return dict(out)
 
 
 def started_report(
@@ -389,6 +403,7 @@ def build_report(
     result: LoopResult,
     scheduling: list[str],
     limits: dict[str, float],
+    link: str | None = None,
 ) -> dict[str, Any]:
     """The ``report.json`` document (schema in ``docs/report.md``)."""
     record = result.record
@@ -403,7 +418,8 @@ def build_report(
                      "plant": scenario.plant, "duration_s": scenario.duration_s},
         "controller": {"kind": options.controller, "description": controller_description,
                        "deadband_lbf": deadband},
-        "bus": {"spec": bus_used, "log": options.bus_log if options.out_dir else None,
+        "bus": {"spec": bus_used, "link": link,
+                "log": options.bus_log if options.out_dir else None,
                 "frames_sent": result.frames_sent,
                 "frames_received": result.frames_received,
                 "rejected": dict(sorted(result.rejected.items())),
@@ -445,5 +461,5 @@ def build_report(
         # The run's faults (hil.faults), as played: kind, window, parameters.
         "faults": [w.as_dict() for w in record.faults],
         "checks": [m.to_dict() for m in measurements],
-        "versions": _versions(),
+        "versions": dict(_versions()),
     }

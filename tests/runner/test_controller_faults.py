@@ -25,8 +25,8 @@ def _run(spec: str, **kw):
 
 
 @pytest.mark.parametrize("bus, controller, why", [
-    (None, "kf", "is a thread of the bench"),
-    ("virtual:x", "kf", "is a thread of the bench"),
+    (None, "kf", "runs inside the bench"),
+    ("virtual:x", "kf", "runs inside the bench"),
     ("virtual:x", "external", "did not start an external controller"),
 ])
 def test_controller_faults_are_refused_where_the_bench_cannot_signal_it(bus, controller, why,
