@@ -108,8 +108,12 @@ def read_text(path: str | Path, what: str, *, max_bytes: int = MAX_TEXT_BYTES) -
                           f"expected {what}", source=str(path)) from None
 
 
-#: Bus log writers that need a package python-can does not install by itself.
-_WRITER_NEEDS = {".mf4": "asammdf"}
+#: Suffixes python-can writes and reads that a run still does not record into, and why.
+#: MF4: python-can's writer (asammdf) keeps every frame in memory and writes the file only when
+#: it closes, so a killed run would leave an empty file and a long one grows without bound.
+#: Reading one (hil check, hil replay) works with the mf4 extra.
+_NOT_RECORDED = {".mf4": "python-can's MF4 writer holds the whole log in memory until the run "
+                 "ends, so a killed run would leave an empty file"}
 
 
 def check_bus_log_name(name: str) -> str:
@@ -117,11 +121,9 @@ def check_bus_log_name(name: str) -> str:
 
     Raises:
         ConfigError: (field ``--bus-log``) for a path (it would be written outside the run
-            folder), a suffix python-can has no writer for, or a writer whose package is not
-            installed here.
+            folder), a suffix python-can has no writer for or cannot read back (``.txt``), or
+            ``.mf4`` (see :data:`_NOT_RECORDED`).
     """
-    import importlib.util
-
     import can
 
     if not name or Path(name).name != name or name in (".", ".."):
@@ -130,14 +132,21 @@ def check_bus_log_name(name: str) -> str:
     path = Path(name)
     compressed = name.lower().endswith(".gz")
     suffix = (path.with_suffix("").suffix if compressed else path.suffix).lower()
-    writers = sorted(can.io.logger.MESSAGE_WRITERS)
-    if suffix not in writers:
-        raise ConfigError(f"python-can has no writer for {suffix or 'a name without a suffix'!r};"
-                          f" use one of {', '.join(writers)}", field="--bus-log")
-    needs = _WRITER_NEEDS.get(suffix)
-    if needs and importlib.util.find_spec(needs) is None:
-        raise ConfigError(f"python-can writes {suffix} only with {needs}, which is not "
-                          f"installed (pip install {needs}); or use .blf", field="--bus-log")
+    # Only what python-can can also read back: a log that `hil check` cannot judge is no record
+    # (.txt is python-can's Printer, text for people).
+    readable = set(can.io.logger.MESSAGE_WRITERS) & set(can.io.player.MESSAGE_READERS)
+    writers = sorted(readable - set(_NOT_RECORDED))
+    if suffix not in readable:
+        why = (f"python-can writes {suffix} but cannot read it back, so hil check could not "
+               "judge it" if suffix in can.io.logger.MESSAGE_WRITERS else
+               f"python-can has no writer for {suffix or 'a name without a suffix'!r}")
+        raise ConfigError(f"got {name!r}: {why}; use one of {', '.join(writers)}",
+                          field="--bus-log")
+    if suffix in _NOT_RECORDED:
+        raise ConfigError(f"got {name!r}: {_NOT_RECORDED[suffix]}; use one of "
+                          f"{', '.join(writers)} (a BLF converts to MF4 afterwards, in CANape "
+                          "or asammdf)",
+                          field="--bus-log")
     return name
 
 

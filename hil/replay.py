@@ -83,7 +83,14 @@ def read_log(path: str | Path) -> can.io.generic.MessageReader:
     path = check_regular_file(path, "a bus log python-can reads", max_bytes=MAX_LOG_BYTES)
     try:
         return can.LogReader(str(path))
-    except LOG_READ_ERRORS as error:
+    except ImportError as error:  # .mf4 without asammdf
+        raise ConfigError(f"python-can needs {error.name or 'a package'} to read this log "
+                          "(MF4: pip install 'vbs-hil[mf4]')", source=str(path)) from None
+    except Exception as error:
+        # asammdf's own MdfException (an empty or foreign .mf4) is no subclass of these.
+        if not (isinstance(error, LOG_READ_ERRORS)
+                or type(error).__module__.startswith("asammdf")):
+            raise
         raise ConfigError(f"python-can cannot read this log: {_why(error)}",
                           source=str(path)) from None
 

@@ -32,8 +32,8 @@ VCAN_COMMANDS = (
 ALTERNATIVES = (
     "Alternatives that need no kernel CAN:\n"
     "  virtual:hil                   in one process (bench and firmware stub on threads)\n"
-    "  slcan:/dev/pts/N              the stub as a separate process: `firmware-stub --slcan-pty`\n"
-    "                                prints the device path (python-can's slcan driver, pyserial)\n"
+    "  slcan-pty                     the stub as a separate process behind an slcan pseudo-\n"
+    "                                terminal, as a CANable would be (hil run --bus slcan-pty)\n"
     "  udp_multicast:239.74.163.2    separate processes, only inside a private network namespace\n"
     "                                holding nothing but loopback (see docs/protocol.md)"
 )
@@ -150,6 +150,11 @@ def open_bus(spec: str | BusSpec | None = None, **kwargs: Any) -> can.BusABC:
         raise _unknown_interface(label, interface)
     if interface == "slcan":
         kwargs.setdefault("sleep_after_open", 0)
+    if interface == "socketcan":
+        # Without CAN_RAW_FD_FRAMES the kernel drops FD frames before this socket sees them,
+        # so a controller sending them would go uncounted (RejectedLength, docs/protocol.md).
+        # Receiving classic frames is unchanged; a classic-only device still opens.
+        kwargs.setdefault("fd", True)
     if interface == "udp_multicast":
         multicast.host_only_by_default(label, config, kwargs)
     try:
@@ -158,7 +163,37 @@ def open_bus(spec: str | BusSpec | None = None, **kwargs: Any) -> can.BusABC:
         raise _explain(label, interface, channel, error) from error
     if interface == "udp_multicast":
         multicast.isolate(bus, label)
+    bus._hil_opened = {
+        "interface": interface, "channel": None if channel is None else str(channel),
+        "bitrate": kwargs.get("bitrate", config.get("bitrate")),
+        "data_bitrate": kwargs.get("data_bitrate", config.get("data_bitrate")),
+        "fd": bool(kwargs.get("fd", config.get("fd", False))),
+        "options": {k: _plain(v) for k, v in kwargs.items()
+                    if k not in ("interface", "channel", "bitrate", "data_bitrate", "fd",
+                                 "bustype")},
+        "channel_info": str(getattr(bus, "channel_info", "")),
+    }
     return bus
+
+
+def _plain(value: Any) -> Any:
+    return value if isinstance(value, str | int | float | bool) or value is None else repr(value)
+
+
+def opened_as(bus: can.BusABC) -> dict[str, Any]:
+    """How ``bus`` was opened: interface, channel, bit rates, FD, the other ``can.Bus``
+    keywords and python-can's ``channel_info`` (for ``report.json``: the bus a run was on, not
+    "python-can config")."""
+    recorded = getattr(bus, "_hil_opened", None)
+    if recorded is not None:
+        return dict(recorded)
+    # A bus opened with can.Bus directly (the in-process virtual bus of a stub thread).
+    interface = {"VirtualBus": "virtual"}.get(type(bus).__name__, type(bus).__name__)
+    channel = getattr(bus, "channel_id", None) or getattr(bus, "channel", None)
+    return {"interface": interface, "channel": None if channel is None else str(channel),
+            "bitrate": None, "data_bitrate": None,
+            "fd": getattr(bus, "protocol", None) is can.CanProtocol.CAN_FD, "options": {},
+            "channel_info": str(getattr(bus, "channel_info", ""))}
 
 
 def hears_own_frames(bus: can.BusABC) -> bool:
@@ -238,11 +273,19 @@ def _errno_of(error: BaseException) -> int | None:
     return None
 
 
-def vcan_help(channel: str | None) -> str:
-    """The exact commands that create a vcan device, and what works without one."""
+def vcan_help(channel: str | None, *, kernel_has_can: bool = True) -> str:
+    """What to do without the SocketCAN device: the commands that make a vcan device where the
+    kernel has CAN, ``make test-vcan`` (a guest kernel that has) where it has not, and the
+    buses that need no kernel CAN at all."""
     name = channel if channel and channel.startswith("vcan") else "vcan0"
+    if not kernel_has_can:
+        return ("modprobe cannot help: this kernel was built without CAN. `make test-vcan` runs "
+                "the vcan tests in a guest kernel that has it (docs/testing.md); a real adapter "
+                f"needs a machine whose kernel has SocketCAN (docs/real-board.md).\n{ALTERNATIVES}")
     commands = "\n".join(f"    {line.format(name=name)}" for line in VCAN_COMMANDS)
-    return f"To create a virtual CAN device (root, vcan kernel module):\n{commands}\n{ALTERNATIVES}"
+    return (f"To create a virtual CAN device (root, vcan kernel module):\n{commands}\n"
+            f"A real adapter: docs/real-board.md (ip link set can0 up type can bitrate 500000).\n"
+            f"{ALTERNATIVES}")
 
 
 def serial_ports_help() -> str:
@@ -269,7 +312,7 @@ def _explain(label: str, interface: str, channel: object, error: Exception) -> B
     if interface == "socketcan" and number == errno.EAFNOSUPPORT:
         return BusUnavailableError(
             f"{label}: this kernel has no SocketCAN (AF_CAN: [Errno 97] address family not "
-            f"supported).\n{vcan_help(str(channel) if channel else None)}"
+            f"supported).\n{vcan_help(str(channel) if channel else None, kernel_has_can=False)}"
         )
     if interface == "socketcan" and number == errno.ENODEV:
         return BusUnavailableError(

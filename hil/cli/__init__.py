@@ -30,7 +30,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _subcommand_modules() -> list[str]:
-    return ["run", "sweep", "demo", "watch", "check", "replay", "report", "devices"]
+    return ["run", "sweep", "demo", "watch", "check", "replay", "report", "devices", "config"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,10 +38,21 @@ def build_parser() -> argparse.ArgumentParser:
     import importlib
 
     parser = _Parser(prog="hil", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in _subcommand_modules():
         importlib.import_module(f"hil.cli.{name}").add_subparser(subparsers)
     return parser
+
+
+def _version() -> str:
+    """The installed vbs-hil's version (the source tree's, if it is not installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("vbs-hil")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed: pip install -e .)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -96,7 +96,7 @@ seed = bounded_int(0, 2**64 - 1)
 
 def bus_log_name(text: str) -> str:
     """argparse type: a bus log's file name inside ``--out``, with a suffix python-can writes
-    here (``.mf4`` needs asammdf)."""
+    and reads back (not ``.txt``; not ``.mf4``: see :func:`hil.files.check_bus_log_name`)."""
     from hil.errors import ConfigError
     from hil.files import check_bus_log_name
 

@@ -24,11 +24,13 @@ from pathlib import Path
 
 from rich.console import Console
 
+from hil.benchconfig import BenchConfig
 from hil.bus import multicast
 from hil.checks import Outcome
 from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
-from hil.runner.controller import CONTROLLERS
+from hil.cli.check import add_limit_argument, limits_from
+from hil.cli.config import add_bench_arguments, apply_args, bench_from_args
 from hil.runner.loop import CONTROLLER_LATENCY_S, ClosedLoop
 from hil.runner.run import RunOptions, RunResult, run_bench
 from hil.scenarios import known_scenarios
@@ -40,20 +42,15 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
         "--scenario", default="paper-step",
         help=f"scenario name ({', '.join(known_scenarios())}) or path to a .toml file",
     )
-    parser.add_argument("--controller", choices=CONTROLLERS, default="kf",
-                        help="ma/kf: start the firmware stub; external: one already on the bus")
+    add_bench_arguments(parser)
     parser.add_argument("--deadband", type=deadband_lbf, metavar="LBF",
                         help="controller deadband in lbf, > 0 and <= 100 (default: the "
                         "scenario's)")
-    clock = parser.add_mutually_exclusive_group()
-    clock.add_argument("--fast", dest="fast", action="store_true", default=True,
-                       help="simulated time in lock-step with the controller (default)")
-    clock.add_argument("--realtime", dest="fast", action="store_false",
-                       help="wall-clock real time")
     parser.add_argument("--bus", metavar="SPEC",
                         help="interface:channel[@bitrate], e.g. virtual:hil, slcan-pty, "
                         "slcan:/dev/ttyACM0@500000, socketcan:vcan0, udp_multicast:239.74.163.2; "
-                        "default: in-process virtual bus (stub) or python-can's configuration. "
+                        "default: the bench config's (hil config), else the in-process virtual "
+                        "bus (stub) or python-can's configuration. "
                         + multicast.BUS_HELP)
     parser.add_argument("--seed", type=seed, default=0, help="load-cell noise seed")
     parser.add_argument("--duration", type=duration_s, metavar="S",
@@ -70,38 +67,49 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
     parser.add_argument("--out", type=Path, metavar="DIR",
-                        help="folder for report.json, trace.csv and bus.blf "
-                        "(default: a new runs/<scenario>-<controller>-<time>[-N])")
+                        help="folder for report.json, trace.csv and bus.blf (default: a new "
+                        "<out>/<scenario>-<controller>-<time>[-N], <out> the bench config's, "
+                        "else runs)")
+    add_limit_argument(parser)
     parser.add_argument("--bus-log", type=bus_log_name, default="bus.blf", metavar="NAME",
                         help="bus log file name; the suffix picks python-can's writer "
-                        "(.blf, .asc, .log, .csv, .trc, .mf4)")
+                        "and reader (.blf, .asc, .log, .csv, .trc, .db)")
     parser.add_argument("--no-dashboard", dest="dashboard", action="store_false", default=True,
                         help="plain progress lines instead of the live dashboard")
     parser.set_defaults(func=_run)
 
 
-def options_from_args(args: argparse.Namespace, out_dir: Path | None) -> RunOptions:
+def options_from_args(args: argparse.Namespace, out_dir: Path | None,
+                      bench: BenchConfig | None = None) -> RunOptions:
+    """The run's options: the command line over the bench config over the defaults."""
+    if bench is None:
+        bench = BenchConfig()
+        apply_args(bench, args)
     return RunOptions(
         scenario=args.scenario,
-        controller=args.controller,
+        controller=bench.value("controller"),
         deadband_lbf=args.deadband,
-        fast=args.fast,
-        bus=args.bus,
+        fast=bench.fast,
+        bus=bench.value("bus"),
         seed=args.seed,
         duration_s=args.duration,
         out_dir=out_dir,
         bus_log=getattr(args, "bus_log", "bus.blf"),
         controller_latency_s=args.latency_ms / 1000.0,
+        limits=bench.limits,
         plant=args.plant,
+        bus_kwargs=bench.bus_kwargs(),
+        stub_start_timeout_s=bench.value("stub_start_timeout_s"),
     )
 
 
-def _default_out(args: argparse.Namespace) -> tuple[Path, list[Path]]:
+def _default_out(args: argparse.Namespace, base_folder: Path = Path("runs"),
+                 controller: str = "kf") -> tuple[Path, list[Path]]:
     """A new folder under ``runs/``, made here so that no other run can take it: two runs
     started in the same second get ``...-HHMMSS`` and ``...-HHMMSS-2``. Returns it and the
     folders this call created, deepest first (a setup error removes them again)."""
     stem = Path(args.scenario).stem
-    base = Path("runs") / f"{stem}-{args.controller}-{time.strftime('%Y%m%d-%H%M%S')}"
+    base = Path(base_folder) / f"{stem}-{controller}-{time.strftime('%Y%m%d-%H%M%S')}"
     created = [] if base.parent.exists() else [base.parent]
     base.parent.mkdir(parents=True, exist_ok=True)
     for n in range(1, 1000):
@@ -196,8 +204,11 @@ class ProgressLines:
 
 def _run(args: argparse.Namespace) -> int:
     console = Console(stderr=False)
-    out_dir, made = (args.out, []) if args.out is not None else _default_out(args)
-    options = options_from_args(args, out_dir)
+    limits_from(args.limit)  # a --limit naming no check: exit 3 before anything is made
+    bench = bench_from_args(args)
+    out_dir, made = (args.out, []) if args.out is not None else _default_out(
+        args, bench.value("out"), bench.value("controller"))
+    options = options_from_args(args, out_dir, bench)
     stop = threading.Event()
     view = None
     if args.dashboard and console.is_terminal:
@@ -210,8 +221,9 @@ def _run(args: argparse.Namespace) -> int:
     if view is None:
         view = ProgressLines(console)
     console.print(
-        f"hil run: scenario [cyan]{args.scenario}[/], controller [cyan]{args.controller}[/], "
-        f"{'fast (simulated time)' if args.fast else 'real time'}, output {out_dir}",
+        f"hil run: scenario [cyan]{args.scenario}[/], controller [cyan]{options.controller}[/], "
+        f"{'fast (simulated time)' if options.fast else 'real time'}, output {out_dir}"
+        + (f", bench config {bench.path}" if bench.path else ""),
         highlight=False)
     with stop_on_signals(stop) as received:
         try:

@@ -12,6 +12,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hil.benchconfig import load_bench_config
 from hil.cli.argtypes import MAX_DEADBAND_LBF, bounded_int, deadband_lbf, duration_s
 from hil.errors import ConfigError
 
@@ -100,12 +101,16 @@ def _run(args: argparse.Namespace) -> int:
     if unknown:
         raise ConfigError(f"got {', '.join(unknown)}; a sweep runs the stub controllers ma, kf",
                           field="--controller")
+    # A sweep runs the stubs on the virtual bus in simulated time: of the bench config only the
+    # limits apply (its bus, clock and controller are a real bench's).
+    limits = load_bench_config().limits
     console = Console()
     if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
         console = Console(width=120)
     start = time.perf_counter()
     sweep = run_sweep(args.controller, args.deadband, args.seeds, scenario=args.scenario,
-                      duration_s=args.duration, workers=args.workers)
+                      duration_s=args.duration, workers=args.workers,
+                      **({"limits": limits} if limits else {}))
     wall = time.perf_counter() - start
     sweep["wall_s"] = wall
     console.print(render_table(sweep, wall))

@@ -24,7 +24,9 @@ from pathlib import Path
 import can
 from rich.console import Console
 
+from hil.benchconfig import load_bench_config
 from hil.bus import multicast, open_bus
+from hil.bus.open import opened_as
 from hil.checks import Verdict, verdict
 from hil.cli import exit_code
 from hil.cli.argtypes import duration_s
@@ -42,7 +44,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--bus", metavar="SPEC",
                         help="interface:channel[@bitrate], e.g. socketcan:can0, "
                         "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2 "
-                        "(default: python-can's configuration); `hil devices` lists them. "
+                        "(default: the bench config's, else python-can's configuration); "
+                        "`hil devices` lists them. "
                         + multicast.BUS_HELP)
     parser.add_argument("--duration", type=duration_s, metavar="S",
                         help="stop after S seconds (default: until q or Ctrl-C)")
@@ -85,14 +88,19 @@ class _Lines:
 
 def _run(args: argparse.Namespace) -> int:
     console = Console()
-    limits = limits_from(args.limit)
-    spec = args.bus or "python-can configuration"
+    limits_from(args.limit)  # a --limit naming no check: exit 3 before the bus opens
+    bench = load_bench_config()
+    bench.override("bus", args.bus, "--bus")
+    bench.override_limits(dict(args.limit or []))
+    limits = bench.limits
+    bus_spec = bench.value("bus")
     if args.log:  # found before the bus opens: a log python-can cannot write, or no folder
         check_bus_log_name(args.log.name)
         if not args.log.parent.is_dir():
             raise ConfigError("no such folder; expected an existing folder for the log",
                               source=str(args.log.parent), field="--log")
-    bus = open_bus(args.bus)
+    bus = open_bus(bus_spec, **bench.bus_kwargs())
+    spec = bus_spec or _label(opened_as(bus))
     observer = BusObserver(description=spec)
     observer.limits = limits
     listeners: list[can.Listener] = [observer]
@@ -169,3 +177,9 @@ def _receiver_gone(notifier: can.Notifier, observer: BusObserver) -> str | None:
         return (f"python-can's receive thread ended at {observer.elapsed_s():.1f} s"
                 + (f": {type(error).__name__}: {error}" if error is not None else ""))
     return None
+
+
+def _label(opened: dict) -> str:
+    channel = opened.get("channel")
+    return f"{opened.get('interface')}:{channel}" if channel is not None else \
+        str(opened.get("interface"))

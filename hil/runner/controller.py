@@ -27,7 +27,9 @@ from firmware_stub.controllers import (
     DEFAULT_FILL_RATE_LBF_PER_S,
     DEFAULT_VENT_RATE_LBF_PER_S,
 )
+from hil.benchconfig import DEFAULT_STUB_START_TIMEOUT_S
 from hil.bus import open_bus
+from hil.bus.open import opened_as
 from hil.errors import ControllerError
 from hil.protocol import Codec
 
@@ -125,7 +127,7 @@ class StubProcess(ControllerUnderTest):
         )
         self._process: subprocess.Popen | None = None
 
-    def start(self, timeout_s: float = 20.0) -> None:
+    def start(self, timeout_s: float = DEFAULT_STUB_START_TIMEOUT_S) -> None:
         argv = [sys.executable, "-m", "firmware_stub", *self.settings.argv()]
         argv += ["--slcan-pty"] if self.slcan_pty else ["--bus", str(self.bus_spec)]
         # The stub dies with the bench, however the bench dies (a SIGKILL included): the
@@ -166,7 +168,8 @@ class StubProcess(ControllerUnderTest):
         self.stop()
         raise ControllerError(
             f"the firmware stub did not come up within {timeout_s:g} s "
-            f"({' '.join(argv[1:])}): {stderr or 'no message'}"
+            f"({' '.join(argv[1:])}): {stderr or 'no message'}; a slow or loaded machine may "
+            "need longer: --stub-timeout S, or stub_start_timeout_s in vbs-hil.toml"
         )
 
     def _drain(self) -> None:
@@ -227,12 +230,16 @@ virtual_channel.count = 0  # type: ignore[attr-defined]
 
 
 def open_bench_bus(
-    bus_spec: str | None, controller: str, settings: StubSettings, codec: Codec
+    bus_spec: str | None, controller: str, settings: StubSettings, codec: Codec, *,
+    bus_kwargs: dict | None = None, stub_start_timeout_s: float = DEFAULT_STUB_START_TIMEOUT_S,
 ) -> tuple[can.BusABC, ControllerUnderTest, str]:
     """Open the bench's bus and put the controller on it; return (bus, controller, spec used).
 
-    With no spec and a stub controller, the in-process virtual bus is used.
+    With no spec and a stub controller, the in-process virtual bus is used. ``bus_kwargs``
+    (bit rates, FD, a driver's own keywords) go to ``can.Bus`` for the bench's end; the stub
+    process opens its own end from the spec alone.
     """
+    bus_kwargs = dict(bus_kwargs or {})
     if controller not in CONTROLLERS:
         raise ControllerError(f"--controller must be one of {', '.join(CONTROLLERS)}, "
                               f"got {controller!r}")
@@ -240,7 +247,8 @@ def open_bench_bus(
         if bus_spec == SLCAN_PTY:
             raise ControllerError("slcan-pty starts the firmware stub; an external controller "
                                   "needs the bus it is on, e.g. --bus slcan:/dev/ttyACM0")
-        return open_bus(bus_spec), ControllerUnderTest(), bus_spec or "python-can config"
+        bus = open_bus(bus_spec, **bus_kwargs)
+        return bus, ControllerUnderTest(), bus_spec or _label(opened_as(bus))
     if bus_spec is None or bus_spec.startswith("virtual"):
         channel = bus_spec.partition(":")[2] if bus_spec else ""
         channel = channel or virtual_channel()
@@ -250,20 +258,27 @@ def open_bench_bus(
         return bus, stub, f"virtual:{channel}"
     if bus_spec == SLCAN_PTY:
         process = StubProcess(None, settings, slcan_pty=True)
-        process.start()
+        process.start(stub_start_timeout_s)
         if process.device is None:
             process.stop()
             raise ControllerError("the firmware stub did not print its slcan device path")
         try:
-            return open_bus(f"slcan:{process.device}"), process, f"slcan:{process.device}"
+            bus = open_bus(f"slcan:{process.device}", **bus_kwargs)
+            return bus, process, f"slcan:{process.device}"
         except Exception:
             process.stop()
             raise
-    bus = open_bus(bus_spec)
+    bus = open_bus(bus_spec, **bus_kwargs)
     process = StubProcess(bus_spec, settings)
     try:
-        process.start()
+        process.start(stub_start_timeout_s)
     except Exception:
         bus.shutdown()
         raise
     return bus, process, bus_spec
+
+
+def _label(opened: dict) -> str:
+    """``interface:channel`` of a bus opened from python-can's own configuration."""
+    interface, channel = opened.get("interface"), opened.get("channel")
+    return f"{interface}:{channel}" if channel is not None else str(interface)

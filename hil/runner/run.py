@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_RATE_LBF_PER_S
-from hil.bus.open import parse_bus_spec
+from hil.benchconfig import DEFAULT_STUB_START_TIMEOUT_S
+from hil.bus.open import opened_as, parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
 from hil.files import check_bus_log_name
@@ -74,6 +75,9 @@ class RunOptions:
         limits: check name → bound, over the scenario's and the defaults.
         plant: a plant profile name or path over the scenario's.
         kf_fill_rate_lbf_per_s, kf_vent_rate_lbf_per_s: the stub's Kalman model rates.
+        bus_kwargs: more ``can.Bus`` keywords for the bench's bus (bit rates, FD, a driver's
+            own), from the bench config (:mod:`hil.benchconfig`).
+        stub_start_timeout_s: how long the firmware stub process may take to come up.
     """
 
     scenario: str | Path | Scenario = "paper-step"
@@ -91,6 +95,8 @@ class RunOptions:
     plant: str | None = None
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
     kf_vent_rate_lbf_per_s: float = DEFAULT_VENT_RATE_LBF_PER_S
+    bus_kwargs: dict[str, Any] = field(default_factory=dict)
+    stub_start_timeout_s: float = DEFAULT_STUB_START_TIMEOUT_S
 
 
 @dataclass
@@ -213,13 +219,15 @@ def _run(
     ) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(
-            options.bus, options.controller, settings, codec)
+            options.bus, options.controller, settings, codec, bus_kwargs=options.bus_kwargs,
+            stub_start_timeout_s=options.stub_start_timeout_s)
     except BaseException:
         if recorder is not None:
             recorder.close()
             _remove_setup_files(recorder, created)  # a run that never started leaves nothing
         raise
     scheduling: list[str] = []
+    opened = opened_as(bus)  # what python-can was asked for, before shutdown forgets it
     try:
         loop = ClosedLoop(
             scenario, model, sensor, bus, codec,
@@ -258,6 +266,7 @@ def _run(
     report = build_report(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
         result, scheduling, limits)
+    report["bus"]["opened"] = opened
     if recorder is not None:
         report["files"] = recorder.digests()
         if recorder.write_error is None:

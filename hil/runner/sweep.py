@@ -40,13 +40,14 @@ class Case:
     deadband_lbf: float
     seed: int
     duration_s: float | None = None
+    limits: tuple[tuple[str, float], ...] = ()  # check name -> bound (the bench config's)
 
 
 def run_case(case: Case) -> dict[str, Any]:
     """Run one case; return its verdict and key figures (plain data, picklable)."""
     result = run_bench(RunOptions(
         scenario=case.scenario, controller=case.controller, deadband_lbf=case.deadband_lbf,
-        seed=case.seed, duration_s=case.duration_s, fast=True))
+        seed=case.seed, duration_s=case.duration_s, fast=True, limits=dict(case.limits)))
     figures = {name: result.check(name).value for name in KEY_CHECKS}
     opens = result.check("valves.max_opens_per_min").extra
     return {
@@ -78,9 +79,11 @@ def run_sweep(
     scenario: str = "paper-step",
     duration_s: float | None = None,
     workers: int | None = None,
+    limits: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """Run every (controller, deadband, seed) and summarise each (controller, deadband)."""
-    cases = [Case(scenario, c, d, s, duration_s)
+    judged_by = tuple(sorted((limits or {}).items()))
+    cases = [Case(scenario, c, d, s, duration_s, judged_by)
              for c, d, s in itertools.product(controllers, deadbands, range(seeds))]
     workers = workers or min(len(cases), os.cpu_count() or 1)
     if workers > 1:

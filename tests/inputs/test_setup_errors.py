@@ -12,7 +12,7 @@ from tests.inputs.conftest import assert_refused, hil
 
 @pytest.mark.parametrize(("extra", "culprit"), [
     (["--deadband", "101"], "--deadband"),
-    (["--bus-log", "bus.mf4"], "--bus-log"),  # python-can writes .mf4 only with asammdf
+    (["--bus-log", "bus.txt"], "--bus-log"),  # python-can writes .txt but cannot read it
     (["--bus-log", "bus.xyz"], "--bus-log"),
     (["--bus-log", "../escape.blf"], "--bus-log"),  # would be written outside --out
     (["--duration", "0.05"], "--duration"),
