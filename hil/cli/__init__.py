@@ -29,6 +29,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+#: Width of tables printed into a pipe or CI log (a terminal's own width is used otherwise).
+PIPE_WIDTH = 120
+
+
+def console():
+    """The subcommands' rich Console: in a terminal, its width; into a pipe or a CI log, lines
+    are never wrapped (a progress line stays one line for grep) and tables get
+    :data:`PIPE_WIDTH` columns instead of rich's default 80."""
+    from rich.console import Console
+
+    out = Console()
+    if out.is_terminal:
+        return out
+    return Console(width=PIPE_WIDTH, soft_wrap=True)
+
+
 def _subcommand_modules() -> list[str]:
     return ["run", "sweep", "demo", "watch", "check", "replay", "report", "devices", "config"]
 

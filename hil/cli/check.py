@@ -26,6 +26,7 @@ from rich.console import Console
 from rich.table import Table
 
 from hil.checks import Measurement, Outcome, Verdict, resolve_limits
+from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.errors import ConfigError
 from hil.files import writable_file
@@ -128,9 +129,7 @@ def compare_with_report(measurements: list[Measurement], report: dict) -> list[s
 
 
 def _run(args: argparse.Namespace) -> int:
-    console = Console()
-    if not console.is_terminal:
-        console = Console(width=120)
+    console = cli_console()
     if args.json:
         writable_file(args.json, "--json")
     run = load(args.path)

@@ -17,9 +17,9 @@ import threading
 from pathlib import Path
 
 import can
-from rich.console import Console
 
 from hil.bus import multicast, open_bus
+from hil.cli import console as cli_console
 from hil.cli.argtypes import seconds
 from hil.errors import ConfigError
 from hil.replay import count_frames, frame_ids, replay
@@ -52,7 +52,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    console = Console(stderr=False)
+    console = cli_console()
     # The whole log is read once before the bus opens: a corrupt, truncated or empty log is a
     # setup error (exit 3), not "0 frames replayed".
     count_frames(args.log)

@@ -13,8 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from rich.console import Console
-
+from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.errors import ConfigError
 from hil.files import read_text, writable_file
@@ -33,7 +32,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    console = Console()
+    console = cli_console()
     path: Path = args.path
     if args.out is not None:
         writable_file(args.out, "--out")

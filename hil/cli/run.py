@@ -27,6 +27,7 @@ from rich.console import Console
 from hil.benchconfig import BenchConfig
 from hil.bus import multicast
 from hil.checks import Outcome
+from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
 from hil.cli.check import add_limit_argument, limits_from
@@ -202,8 +203,17 @@ class ProgressLines:
             self._thread.join(timeout=1)
 
 
+def warn_scheduling(console: Console, notes: list[str]) -> None:
+    """Say at the start of a real-time run what the OS refused (and how to grant it)."""
+    from hil.runner.realtime import GRANT_HINT, refused
+
+    for note in refused(notes):
+        console.print(f"[yellow]hil run: {note}[/]; the bench's timing will be less steady; "
+                      f"{GRANT_HINT}", highlight=False, markup=True)
+
+
 def _run(args: argparse.Namespace) -> int:
-    console = Console(stderr=False)
+    console = cli_console()
     limits_from(args.limit)  # a --limit naming no check: exit 3 before anything is made
     bench = bench_from_args(args)
     out_dir, made = (args.out, []) if args.out is not None else _default_out(
@@ -227,7 +237,8 @@ def _run(args: argparse.Namespace) -> int:
         highlight=False)
     with stop_on_signals(stop) as received:
         try:
-            result = run_bench(options, stop=stop, on_loop=view.attach)
+            result = run_bench(options, stop=stop, on_loop=view.attach,
+                               on_scheduling=lambda notes: warn_scheduling(console, notes))
         except BaseException:
             for folder in made:  # a setup error leaves no empty folder of ours behind
                 with contextlib.suppress(OSError):

@@ -28,6 +28,7 @@ from hil.benchconfig import load_bench_config
 from hil.bus import multicast, open_bus
 from hil.bus.open import opened_as
 from hil.checks import Verdict, verdict
+from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.cli.argtypes import duration_s
 from hil.cli.check import add_limit_argument, limits_from, print_checks
@@ -87,7 +88,7 @@ class _Lines:
 
 
 def _run(args: argparse.Namespace) -> int:
-    console = Console()
+    console = cli_console()
     limits_from(args.limit)  # a --limit naming no check: exit 3 before the bus opens
     bench = load_bench_config()
     bench.override("bus", args.bus, "--bus")

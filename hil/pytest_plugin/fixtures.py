@@ -142,10 +142,12 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
             if not out_dir.exists():
                 break
             out_dir = test_folder() / f"{label}-{n}"
-        opts = dataclasses.replace(base, limits={**bench_limits, **(limits or {})},
-                                   out_dir=out_dir)
+        opts = dataclasses.replace(
+            base, limits={**session.options.limits, **bench_limits, **(limits or {})},
+            out_dir=out_dir, bus_kwargs=session.bus_kwargs_for(base.bus),
+            stub_start_timeout_s=session.options.stub_start_timeout_s)
         with _bench(session, item, opts.bus, kind), _dashboard(request.config, session) as on_loop:
-            raw = run_bench(opts, on_loop=on_loop)
+            raw = run_bench(opts, on_loop=on_loop, on_scheduling=_warn_scheduling)
         clock = "fast clock" if opts.fast else "real time"
         description = (f"hil run {loaded.name} (controller {kind}, deadband ±{deadband:g} lbf, "
                        f"seed {run_seed}, {clock}, bus {raw.report['bus']['spec']})")
@@ -153,6 +155,20 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
         return HilResult(raw, out_dir.name, description, entry)
 
     return run
+
+
+class HilSchedulingWarning(UserWarning):
+    """The OS refused the real-time scheduling a real-time run asked for."""
+
+
+def _warn_scheduling(notes: list[str]) -> None:
+    """A refusal, in pytest's warnings summary (once per message, however many runs)."""
+    import warnings
+
+    from hil.runner.realtime import GRANT_HINT, refused
+
+    for note in refused(notes):
+        warnings.warn(HilSchedulingWarning(f"{note}; {GRANT_HINT}"), stacklevel=2)
 
 
 @contextlib.contextmanager
@@ -233,7 +249,9 @@ def hil_link(request: pytest.FixtureRequest) -> Iterator[Callable[..., HilLink]]
         own.enter_context(_bench(session, item, spec, kind))
         codec = load_codec()
         try:
-            bus, controller_under_test, used = open_bench_bus(spec, kind, settings, codec)
+            bus, controller_under_test, used = open_bench_bus(
+                spec, kind, settings, codec, bus_kwargs=session.bus_kwargs_for(spec),
+                stub_start_timeout_s=session.options.stub_start_timeout_s)
         except BaseException:
             own.close()
             raise
@@ -260,7 +278,7 @@ def hil_bus(request: pytest.FixtureRequest) -> Iterator[can.BusABC]:
     if spec is None and not external:
         spec = f"virtual:{session.fresh_virtual_channel()}"
     with _bench(session, request.node, spec, session.options.controller or ""):
-        bus = open_bus(spec)
+        bus = open_bus(spec, **session.bus_kwargs_for(spec))
         try:
             yield bus
         finally:

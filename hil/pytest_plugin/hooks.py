@@ -49,6 +49,8 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
     session = get_session(config)
     options = session.options
     lines = [f"hil: {options.describe()}"]
+    if options.bench_config is not None:
+        lines.append(f"hil: bench config {options.bench_config}")
     lines.append(f"hil: artefacts under {options.out}" if options.out
                  else "hil: artefacts in each test's tmp_path (keep them with --hil-out DIR)")
     if options.dashboard and getattr(config, "workerinput", None) is None and (
@@ -77,6 +79,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                     reasons.append(why)
         if reasons:
             item.add_marker(pytest.mark.skip(reason="; ".join(dict.fromkeys(reasons))))
+    if any(item.get_closest_marker("hil") is not None
+           and item.get_closest_marker("skip") is None for item in items):
+        why = session.check_bus()
+        if why is not None:
+            # One error for the session, before the first test: every test would fail alike.
+            raise pytest.UsageError(
+                f"hil: the bench's bus cannot be opened, so no HIL test can run.\n{why}")
 
 
 @pytest.hookimpl(wrapper=True)

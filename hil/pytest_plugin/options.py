@@ -1,6 +1,10 @@
 """The plugin's options: the ``hil`` group on the command line, each also an ini setting.
 
-A command-line option wins over its ini setting, which wins over the default. Every value goes
+A command-line option wins over its ini setting, which wins over the bench config
+(``vbs-hil.toml`` or ``[tool.vbs-hil]``, :mod:`hil.benchconfig`, found from the directory pytest
+was started in upward), which wins over the default. The bench config also gives the bus's
+``can.Bus`` keywords (bit rates, FD, a driver's own), limits for every run (below
+``pytest_hil_limits`` and a test's own) and the stub's start-up timeout. Every value goes
 through one parser that raises :class:`pytest.UsageError` with the option, the value and what is
 allowed, so a typo stops the session before the first test instead of failing every test.
 
@@ -22,12 +26,14 @@ option              ini                meaning
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
 
+from hil.benchconfig import DEFAULT_STUB_START_TIMEOUT_S, load_bench_config
 from hil.bus import BusSpecError, parse_bus_spec
+from hil.errors import ConfigError
 from hil.pytest_plugin.locks import DEFAULT_TIMEOUT_S, parse_timeout
 from hil.runner.controller import CONTROLLERS, SLCAN_PTY
 
@@ -97,6 +103,10 @@ class HilOptions:
         out: where every test's artefacts are kept, or None (each test's ``tmp_path``).
         dashboard: show the live dashboard during runs.
         lock_timeout_s: how long to wait for a shared interface another session holds.
+        bus_kwargs: more ``can.Bus`` keywords for the bench's bus (the bench config's).
+        limits: check name -> bound for every run (the bench config's).
+        stub_start_timeout_s: how long the firmware stub process may take to come up.
+        bench_config: the bench config file read, if any.
     """
 
     bus: str | None = None
@@ -106,6 +116,10 @@ class HilOptions:
     out: Path | None = None
     dashboard: bool = False
     lock_timeout_s: float = DEFAULT_TIMEOUT_S
+    bus_kwargs: dict = field(default_factory=dict)
+    limits: dict = field(default_factory=dict)
+    stub_start_timeout_s: float = DEFAULT_STUB_START_TIMEOUT_S
+    bench_config: Path | None = None
 
     @property
     def fast(self) -> bool:
@@ -161,8 +175,9 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addini("hil_bus", "vbs-hil: bench bus spec (see --hil-bus)", default="")
     parser.addini("hil_controller", "vbs-hil: controller under test (see --hil-controller)",
                   default="")
-    parser.addini("hil_clock", "vbs-hil: fast or realtime (see --hil-fast/--hil-realtime)",
-                  default="fast")
+    # No default of its own: unset, the bench config's clock applies, else fast.
+    parser.addini("hil_clock", "vbs-hil: fast or realtime (see --hil-fast/--hil-realtime; "
+                  "default fast)", default="")
     parser.addini("hil_seed", "vbs-hil: the session's noise seed (see --hil-seed)", default="0")
     parser.addini("hil_out", "vbs-hil: artefact folder, relative to the ini file (see --hil-out)",
                   default="")
@@ -178,16 +193,26 @@ def resolve_options(config: pytest.Config) -> HilOptions:
     def ini(name: str) -> str:
         return str(config.getini(name) or "").strip()
 
+    try:
+        bench = load_bench_config(config.invocation_params.dir)
+    except ConfigError as error:
+        raise pytest.UsageError(f"bench config: {error}") from None
+
+    def from_bench(key: str) -> str:
+        setting = bench.settings.get(key)
+        return "" if setting is None or setting.source == "default" else str(setting.value)
+
     bus = config.getoption("hil_bus")
-    if bus is None and ini("hil_bus"):
-        bus = parse_bus(ini("hil_bus"))
+    if bus is None and (ini("hil_bus") or from_bench("bus")):
+        bus = parse_bus(ini("hil_bus") or from_bench("bus"))
     controller = config.getoption("hil_controller")
-    if controller is None and ini("hil_controller"):
-        controller = parse_controller(ini("hil_controller"))
+    if controller is None and (ini("hil_controller") or from_bench("controller")):
+        controller = parse_controller(ini("hil_controller") or from_bench("controller"))
     fast, realtime = config.getoption("hil_fast"), config.getoption("hil_realtime")
     if fast and realtime:
         raise pytest.UsageError("--hil-fast and --hil-realtime exclude each other: choose one")
-    clock = "fast" if fast else "realtime" if realtime else parse_clock(ini("hil_clock") or "fast")
+    clock = ("fast" if fast else "realtime" if realtime
+             else parse_clock(ini("hil_clock") or from_bench("clock") or "fast"))
     seed = config.getoption("hil_seed")
     if seed is None:
         seed = parse_seed(ini("hil_seed") or "0")
@@ -195,6 +220,8 @@ def resolve_options(config: pytest.Config) -> HilOptions:
     if out is None and ini("hil_out"):
         base = config.inipath.parent if config.inipath else config.rootpath
         out = base / ini("hil_out")
+    if out is None and from_bench("out"):
+        out = Path(from_bench("out"))
     if out is not None:
         out = Path(out).absolute()
         if out.exists() and not out.is_dir():
@@ -206,4 +233,7 @@ def resolve_options(config: pytest.Config) -> HilOptions:
     if lock_timeout_s is None:
         lock_timeout_s = parse_lock_timeout(ini("hil_lock_timeout") or str(DEFAULT_TIMEOUT_S))
     return HilOptions(bus=bus, controller=controller, clock=clock, seed=seed, out=out,
-                      dashboard=dashboard, lock_timeout_s=lock_timeout_s)
+                      dashboard=dashboard, lock_timeout_s=lock_timeout_s,
+                      bus_kwargs=bench.bus_kwargs(), limits=bench.limits,
+                      stub_start_timeout_s=bench.value("stub_start_timeout_s"),
+                      bench_config=bench.path)

@@ -170,6 +170,46 @@ class HilSession:
                 del self._held[path]
                 held[0].release()
 
+    # -- the session's bus, tried once ---------------------------------------------------
+
+    def bus_kwargs_for(self, spec: str | None) -> dict:
+        """The bench config's ``can.Bus`` keywords for a run on ``spec``: the session's own bus
+        only (a fresh virtual channel, or a detected adapter, takes none)."""
+        return dict(self.options.bus_kwargs) if spec is not None and spec == self.options.bus \
+            else {}
+
+    def check_bus(self) -> str | None:
+        """Why the session's bus cannot be opened, or None: tried once, before the first test,
+        so that a missing adapter is one session error and not the same traceback per test.
+
+        Nothing to try for the in-process virtual bus or ``slcan-pty`` (the stub makes it); a
+        bus another session holds the lock of is in use there, so it exists.
+        """
+        spec = self.options.bus
+        external_default = spec is None and self.options.external
+        if not external_default and (is_virtual(spec) or spec == SLCAN_PTY):
+            return None
+        from hil.bus import open_bus
+        from hil.errors import HilError
+
+        target = self.lock_spec(spec, self.options.controller or "")
+        lock = InterfaceLock(target, timeout_s=0.0) if target is not None else None
+        if lock is not None:
+            try:
+                lock.acquire()
+            except LockError:
+                return None
+        try:
+            bus = open_bus(spec, **self.bus_kwargs_for(spec))
+        except HilError as error:
+            return str(error)
+        finally:
+            if lock is not None:
+                lock.release()
+        with contextlib.suppress(Exception):
+            bus.shutdown()
+        return None
+
     # -- an external controller between runs ----------------------------------------------
 
     def before_external(self, item: pytest.Item, bus: str | None) -> None:

@@ -127,7 +127,13 @@ def run_report_html(run: RecordedRun, measurements: list[Measurement], verdict: 
         ("bus", (f"{bus.get('spec')}: {bus.get('frames_sent')} frames sent, "
                  f"{bus.get('frames_received')} received") if bus else None),
         ("bus log", run.bus_log.name if run.bus_log else None),
+        ("scheduling", "; ".join(report.get("scheduling") or []) or None),
     ]))
+    from hil.runner.realtime import GRANT_HINT, refused
+
+    if refused(list(report.get("scheduling") or [])):
+        body.append(f"<p class=\"note\">{_e('; '.join(refused(report['scheduling'])))}: the "
+                    f"bench ran at normal priority; {_e(GRANT_HINT)}</p>")
     failures = report.get("controller_failures") or []
     if failures:
         body.append("<h2>controller failures</h2><ul>" + "".join(
@@ -271,7 +277,9 @@ def report_after_run(out_dir: str | Path | None, console: Any = None) -> Path | 
 
     Never raises: a report that cannot be drawn is said, not fatal to the run's exit code.
     """
-    say = console.print if console is not None else print
+    # Plain text: rich markup would take "[plot]" in the hint below for a tag and drop it.
+    say = (lambda text: console.print(text, markup=False, highlight=False)) \
+        if console is not None else print
     if out_dir is None or not (Path(out_dir) / "trace.csv").exists():
         return None
     if not have_matplotlib():

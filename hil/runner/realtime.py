@@ -73,6 +73,18 @@ def configure_realtime(*, priority: int = 50, pin_cpu: int | None = None) -> lis
     return notes
 
 
+#: Where a bench PC's user finds how to be granted real-time scheduling without being root.
+GRANT_HINT = ("to grant it without root: an rtprio limit (/etc/security/limits.d), "
+              "`setcap cap_sys_nice+ep` on the venv's python, or a systemd unit with "
+              "LimitRTPRIO= (docs/real-board.md, 'Real-time scheduling')")
+
+
+def refused(notes: list[str]) -> list[str]:
+    """The notes of :func:`configure_realtime` that say the OS refused something: the run
+    then goes on at normal priority, and its timing is less trustworthy than it could be."""
+    return [note for note in notes if "refused" in note or note.startswith("no SCHED_FIFO")]
+
+
 def restore_scheduling() -> None:
     """Back to normal priority and the CPUs this thread had before :func:`configure_realtime`
     (a long-lived process, pytest say, runs on after a real-time run)."""

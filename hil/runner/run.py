@@ -158,12 +158,15 @@ def run_bench(
     *,
     stop: threading.Event | None = None,
     on_loop: Callable[[ClosedLoop], None] | None = None,
+    on_scheduling: Callable[[list[str]], None] | None = None,
 ) -> RunResult:
     """Run one scenario against one controller; see :class:`RunOptions`.
 
     Args:
         stop: set it to end the run early (the report then says ``aborted``).
         on_loop: called with the loop just before it starts (a dashboard attaches here).
+        on_scheduling: real time: called with what the OS granted (SCHED_FIFO, affinity, one
+            sentence each) just before the loop starts, so a refusal is said at once.
 
     Raises:
         ConfigError, BusError, ControllerError: setup problems, with a message for the user.
@@ -196,7 +199,7 @@ def run_bench(
     # so that it inherits it).
     with one_core() if options.fast else contextlib.nullcontext():
         return _run(options, scenario, deadband, model, sensor, codec, settings, limits, stop,
-                    on_loop)
+                    on_loop, on_scheduling)
 
 
 def _run(
@@ -210,6 +213,7 @@ def _run(
     limits: dict[str, float],
     stop: threading.Event | None,
     on_loop: Callable[[ClosedLoop], None] | None,
+    on_scheduling: Callable[[list[str]], None] | None = None,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
     created = _missing_folders(options.out_dir) if options.out_dir else []
@@ -246,6 +250,8 @@ def _run(
             cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
             # The loop thread gets a core to itself where there is more than one.
             scheduling = configure_realtime(pin_cpu=cpus[-1] if len(cpus) > 1 else None)
+            if on_scheduling is not None:
+                on_scheduling(scheduling)
         try:
             with gc_paused(), (
                 contextlib.nullcontext() if options.fast else short_gil_switch()

@@ -132,11 +132,14 @@ def test_socketcan_without_the_device_says_how_to_make_vcan0():
     text = str(info.value)
     if _kernel_has_can():
         assert "[Errno 19]" in text and channel in text
+        for command in VCAN0:
+            assert command in text
     else:
+        # modprobe cannot load what the kernel was built without (issue 10): no vcan recipe,
+        # but the guest stage that has one and the buses that need none.
         assert "no SocketCAN" in text and "[Errno 97]" in text
-    for command in VCAN0:
-        assert command in text
-    for alternative in ("virtual:", "--slcan-pty", "udp_multicast:", "network namespace"):
+        assert "modprobe vcan" not in text and "make test-vcan" in text
+    for alternative in ("virtual:", "slcan-pty", "udp_multicast:", "network namespace"):
         assert alternative in text
 
 
