@@ -68,13 +68,16 @@ class RecordedRun:
     report: dict[str, Any] | None = None
     bus_log: Path | None = None
     notes: list[str] = field(default_factory=list)
+    #: Checks these files cannot judge although they hold their figures, by name, with why.
+    unjudged: dict[str, str] = field(default_factory=dict)
 
     def judge(self) -> tuple[list[Measurement], Verdict]:
         """Every check and the verdict, as ``hil run`` computes them."""
         if self.incomplete and not self.record.samples:
             return [], verdict([], incomplete=True)  # killed before its first sample
         measurements = judge_record(self.record, self.limits, rejected=self.rejected,
-                                    has_true_force=self.has_true_force)
+                                    has_true_force=self.has_true_force,
+                                    unjudged=self.unjudged)
         return measurements, verdict(measurements, aborted=self.aborted,
                                      incomplete=self.incomplete)
 
@@ -85,22 +88,24 @@ def judge_record(
     *,
     rejected: Mapping[str, int] | None = None,
     has_true_force: bool = True,
+    unjudged: Mapping[str, str] | None = None,
 ) -> list[Measurement]:
     """The checks of ``hil run`` on ``record``, plus ``bus.rejected_frames``.
 
     Without the true force (a record seen from the bus), the checks that need the plant are
     returned unjudged (outcome INFO, value NaN) with the reason as their detail, so a table shows
-    every check and says why some are missing.
+    every check and says why some are missing; so are the checks named in ``unjudged``.
     """
     measurements = evaluate(record, limits, rejected=dict(rejected or {}))
-    if has_true_force:
+    unjudged = dict(unjudged or {})
+    if has_true_force and not unjudged:
         return measurements
     out = []
     for m in measurements:
-        why = needs_plant(m.name)
+        why = unjudged.get(m.name) or (None if has_true_force else needs_plant(m.name))
         if why is not None:
             m = Measurement(m.name, math.nan, m.unit, m.limit, Outcome.INFO, None, why)
-        elif m.name == "timing.bench_schedule_error_p99_us":
+        elif m.name == "timing.bench_schedule_error_p99_us" and not has_true_force:
             m = Measurement(m.name, m.value, m.unit, m.limit, m.outcome, m.at_s,
                             "LoadCell intervals against the 100 ms period (the sender's own "
                             "schedule, seen from the bus)")
@@ -111,7 +116,7 @@ def judge_record(
 def not_judged(measurements: list[Measurement]) -> list[Measurement]:
     """The measurements that could not be judged (no value, no outcome)."""
     return [m for m in measurements
-            if m.outcome is Outcome.INFO and math.isnan(m.value) and needs_plant(m.name)]
+            if m.outcome is Outcome.INFO and math.isnan(m.value) and m.limit is not None]
 
 
 # -- reading the files ------------------------------------------------------------------------
@@ -478,8 +483,29 @@ def load_bus_log(path: str | Path, codec: Codec | None = None) -> RecordedRun:
                      "Setpoint and are not judged")
     if not observer.builder.rows:
         notes.append("no LoadCell frame with a known setpoint in this log")
-    return RecordedRun(source=path, record=observer.record(), rejected=dict(observer.rejected),
-                       has_true_force=False, bus_log=path, notes=notes)
+    record = observer.record()
+    unjudged = {}
+    if simulated_time(record):
+        why = ("a fast (simulated-time) run's log: every reply is stamped at the modelled "
+               "latency (hil run --latency-ms), not when the controller answered; `hil check` "
+               "on the run's folder gives the controller's own")
+        unjudged["timing.response_latency_p99_ms"] = why
+        notes.append("every reply is the same time after its LoadCell: " + why)
+    return RecordedRun(source=path, record=record, rejected=dict(observer.rejected),
+                       has_true_force=False, bus_log=path, notes=notes, unjudged=unjudged)
+
+
+#: Reply latencies that all agree closer than this are simulated time: no controller that
+#: computes its answer (and no adapter that timestamps it) repeats itself to 100 ns over a run.
+SIMULATED_JITTER_S = 1e-7
+
+
+def simulated_time(record: RunRecord) -> bool:
+    """Whether a record seen from the bus came from a fast run's log (simulated time): its
+    reply latencies, at least ten of them, are all the same to float precision (the modelled
+    latency; a real-time run's log holds the replies as they came)."""
+    latency = record.latency_s[np.isfinite(record.latency_s)]
+    return latency.size >= 10 and float(np.ptp(latency)) < SIMULATED_JITTER_S
 
 
 def load(path: str | Path, codec: Codec | None = None) -> RecordedRun:

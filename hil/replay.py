@@ -8,6 +8,7 @@ and watch what it answers, as the paper played its logged load cell back through
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import struct
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+import numpy as np
 
 from hil.bus.health import ErrorStreak
 from hil.errors import ConfigError
@@ -39,6 +41,11 @@ class ReplayStats:
     #: Why the replay ended early because the bus stayed broken (every send failing), or None.
     bus_broken: str | None = None
     by_id: dict[int, int] = field(default_factory=dict)
+    #: Real time: the 99th percentile of how late a frame went out against its recorded
+    #: spacing (the replayer's own schedule error, as the bench's self-check), or None.
+    lateness_p99_us: float | None = None
+    #: Real time: what the OS granted (SCHED_FIFO, affinity), one sentence each.
+    scheduling: list[str] = field(default_factory=list)
 
 
 def frame_ids(names: Iterable[str], codec: Codec | None = None) -> set[int]:
@@ -205,41 +212,90 @@ def replay(
     start = time.perf_counter()
     errors = ErrorStreak()
     first = last = None
+    lateness: list[float] = []
     reader = log_messages(path)
     try:
         selected = _select(reader, ids, error_frames, stats)
-        messages = (can.MessageSync(selected, timestamps=True, skip=skip_s) if realtime
+        messages = (_paced(selected, skip_s, lateness) if realtime
                     else can.MessageSync(selected, timestamps=False, gap=gap_s) if gap_s
                     else selected)
-        try:
-            for msg in messages:
-                if stop is not None and stop.is_set():
-                    stats.stopped = True
-                    break
-                first = msg.timestamp if first is None else first
-                last = msg.timestamp
-                try:
-                    bus.send(msg)
-                except can.CanError as error:
-                    # One frame the bus would not take is counted; a bus that refuses every
-                    # frame for a while is gone, and the rest of the log is not played into it.
-                    stats.failed += 1
-                    if errors.error(time.perf_counter()):
-                        stats.bus_broken = (f"the bus stayed broken: {errors.streak} frames in "
-                                            f"a row could not be sent, the last: {error}")
+        with _realtime_scheduling(stats) if realtime else contextlib.nullcontext():
+            try:
+                for msg in messages:
+                    if stop is not None and stop.is_set():
+                        stats.stopped = True
                         break
-                    continue
-                if errors.streak:
-                    errors.ok()
-                stats.sent += 1
-                stats.by_id[msg.arbitration_id] = stats.by_id.get(msg.arbitration_id, 0) + 1
-        except KeyboardInterrupt:
-            stats.stopped = True
+                    first = msg.timestamp if first is None else first
+                    last = msg.timestamp
+                    try:
+                        bus.send(msg)
+                    except can.CanError as error:
+                        # One frame the bus would not take is counted; a bus that refuses
+                        # every frame for a while is gone, and the rest of the log is not
+                        # played into it.
+                        stats.failed += 1
+                        if errors.error(time.perf_counter()):
+                            stats.bus_broken = (f"the bus stayed broken: {errors.streak} frames "
+                                                f"in a row could not be sent, the last: {error}")
+                            break
+                        continue
+                    if errors.streak:
+                        errors.ok()
+                    stats.sent += 1
+                    stats.by_id[msg.arbitration_id] = stats.by_id.get(msg.arbitration_id, 0) + 1
+            except KeyboardInterrupt:
+                stats.stopped = True
     finally:
         reader.close()
     stats.wall_s = time.perf_counter() - start
     stats.recorded_s = (last - first) if first is not None else 0.0
+    if lateness:
+        stats.lateness_p99_us = float(np.percentile(lateness, 99)) * 1e6
     return stats
+
+
+@contextlib.contextmanager
+def _realtime_scheduling(stats: ReplayStats) -> Iterator[None]:
+    """The bench's own real-time measures for the replayer: SCHED_FIFO, no GC pauses. A
+    replayer that keeps worse time than the bench would have a watcher judge its jitter; the
+    short GIL switch keeps another thread of this process (a Notifier) from holding a deadline
+    up for python's default 5 ms."""
+    from hil.runner.realtime import (
+        configure_realtime,
+        gc_paused,
+        restore_scheduling,
+        short_gil_switch,
+    )
+
+    stats.scheduling = configure_realtime()
+    try:
+        with gc_paused(), short_gil_switch():
+            yield
+    finally:
+        restore_scheduling()
+
+
+def _paced(messages: Iterable[can.Message], skip_s: float,
+           lateness: list[float]) -> Iterator[can.Message]:
+    """Each frame at its recorded offset from the first, on absolute deadlines (sleep, then
+    spin: :func:`hil.runner.realtime.sleep_until`), recorded silences longer than ``skip_s``
+    shortened to it; how late each went out is appended to ``lateness``."""
+    from hil.runner.realtime import sleep_until
+
+    start_wall = None
+    first_log = latest = 0.0
+    skipped = 0.0
+    for msg in messages:
+        t = float(msg.timestamp)
+        if start_wall is None:
+            start_wall, first_log, latest = time.perf_counter(), t, t
+        if t - latest > skip_s:
+            skipped += t - latest - skip_s
+        due = start_wall + (t - first_log - skipped)
+        if t >= latest:  # a frame stamped before one already sent goes at once, unjudged
+            lateness.append(max(sleep_until(due) - due, 0.0))
+        latest = max(latest, t)
+        yield msg
 
 
 def _select(messages, ids, error_frames, stats):

@@ -17,15 +17,13 @@ _REMAINING = SPECS["gas.cylinder_remaining_fraction"]
 def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
     """The ``gas.*`` checks of ``record`` judged by the resolved limits ``lim``."""
     used_kg = record.initial_cylinder_air_kg - record.final_cylinder_air_kg
-    # The ideal: just the air each step's new buoyancy needs, never venting any of it.
-    required_lbf = record.wet_weight_lbf - record.setpoint_lbf
-    change = np.flatnonzero(np.diff(required_lbf) != 0) + 1
-    starts = np.concatenate(([0], change))
-    need_kg = required_lbf[starts] * record.air_per_buoyancy_kg_per_lbf[starts]
-    previous = np.concatenate(
-        ([record.initial_buoyancy_lbf * record.air_per_buoyancy_kg_per_lbf[0]], need_kg[:-1])
-    )
-    ideal_kg = float(np.sum(np.maximum(need_kg - previous, 0.0)))
+    # The ideal: just the air the buoyancy asked for needs, never venting any of it. The need
+    # changes with the setpoint and the payload (the buoyancy asked for) and with the depth
+    # (the air one lbf of it takes): a hold over a sloping seabed needs air too.
+    need_kg = (record.wet_weight_lbf - record.setpoint_lbf) * record.air_per_buoyancy_kg_per_lbf
+    start_kg = record.initial_buoyancy_lbf * record.air_per_buoyancy_kg_per_lbf[0]
+    increments = np.diff(np.concatenate(([start_kg], need_kg)))
+    ideal_kg = float(np.sum(np.maximum(increments, 0.0)))  # NaN from a bus: not judged
     floor_kg = float(record.air_per_buoyancy_kg_per_lbf[0])  # 1 lbf worth, against 0/0
     ratio = used_kg / max(ideal_kg, floor_kg)
     remaining = record.final_cylinder_air_kg / record.initial_cylinder_air_kg

@@ -21,6 +21,30 @@ class Outcome(StrEnum):
     INFO = "info"
 
 
+def format_figure(value: float | None, digits: int = 4) -> str:
+    """A figure for people: ``digits`` significant digits and never an exponent.
+
+    ``n/a`` for NaN or None, ``0`` for zero, ``< 0.001`` for what is smaller but not zero (the
+    float dust of simulated time: ``3.411e-08 us`` means "on time"), whole numbers with
+    thousands separators from ``10**digits`` up (``352,726``).
+
+    >>> format_figure(3.411e-08), format_figure(0.1781), format_figure(352725.9)
+    ('< 0.001', '0.1781', '352,726')
+    """
+    if value is None or not math.isfinite(value):
+        return "n/a" if value is None or math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if value == 0:
+        return "0"
+    if abs(value) < 0.001:
+        return "< 0.001" if value > 0 else "> -0.001"
+    if abs(value) >= 10 ** digits:
+        return f"{value:,.0f}"
+    text = f"{value:.{digits}g}"
+    if "e" in text:  # 1000 <= |value| < 10**digits with digits < 4, or 0.001..0.0001
+        return f"{value:.{max(digits - 1, 0)}f}".rstrip("0").rstrip(".")
+    return text
+
+
 @dataclass(frozen=True)
 class Limit:
     """``value <op> bound``, with op one of ``<=`` or ``>=``."""
@@ -111,7 +135,7 @@ class Measurement:
 
     def summary(self) -> str:
         """One line: ``name = value unit (limit ...) PASS``, with when and why if it failed."""
-        value = "n/a" if math.isnan(self.value) else f"{self.value:.6g}"
+        value = format_figure(self.value, 6)
         limit = f" (limit {self.limit})" if self.limit else ""
         text = f"{self.name} = {value} {self.unit}{limit}: {self.outcome.value.upper()}"
         if self.outcome is Outcome.FAIL:

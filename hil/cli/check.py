@@ -26,6 +26,7 @@ from rich.console import Console
 from rich.table import Table
 
 from hil.checks import Measurement, Outcome, Verdict, resolve_limits
+from hil.checks.measurement import format_figure
 from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.errors import ConfigError
@@ -78,7 +79,7 @@ def checks_table(measurements: list[Measurement], *, show_estimate: bool = False
         if m.name.startswith("estimate.") and not show_estimate:
             continue
         unjudged = m.outcome is Outcome.INFO and math.isnan(m.value) and m.limit is not None
-        value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
+        value = "n/a" if math.isnan(m.value) else f"{format_figure(m.value)} {m.unit}"
         if unjudged:
             outcome = "[dim]not judged[/]"
         else:

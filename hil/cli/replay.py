@@ -1,9 +1,11 @@
 """``hil replay LOG``: play a recorded bus log onto a bus.
 
-Any format python-can reads (.blf, .asc, .log, .csv, .trc, .mf4, .db). By default in real time,
-with the recorded spacing; ``--fast`` sends the frames back to back. ``--frames LoadCell,Setpoint``
-plays only the bench's side of a recorded run, so a controller on the bus answers a recorded load
-cell; watch it with ``hil watch`` on the same bus.
+Any format python-can reads (.blf, .asc, .log, .csv, .trc, .db; .mf4 with the mf4 extra). By
+default in real time, with the recorded spacing kept the way the bench keeps its own schedule
+(absolute deadlines, sleep then spin, SCHED_FIFO where the OS grants it), so that ``hil watch``
+judges the controller and not the replayer; ``--fast`` sends the frames back to back.
+``--frames LoadCell,Setpoint`` plays only the bench's side of a recorded run, so a controller on
+the bus answers a recorded load cell; watch it with ``hil watch`` on the same bus.
 
 Exit codes: 0 every frame sent, 1 some frames could not be sent, 3 usage or setup error,
 130 stopped with Ctrl-C.
@@ -19,6 +21,7 @@ from pathlib import Path
 import can
 
 from hil.bus import multicast, open_bus
+from hil.checks.measurement import format_figure as fmt_value
 from hil.cli import console as cli_console
 from hil.cli.argtypes import seconds
 from hil.errors import ConfigError
@@ -79,6 +82,14 @@ def _run(args: argparse.Namespace) -> int:
         + (f"; {stats.skipped} left out" if stats.skipped else "")
         + (f"; [red]{stats.failed} could not be sent[/]" if stats.failed else ""),
         highlight=False)
+    if stats.lateness_p99_us is not None:
+        from hil.runner.realtime import GRANT_HINT, refused
+
+        console.print(f"hil replay: frames went out within {fmt_value(stats.lateness_p99_us)} us "
+                      "of their recorded spacing (p99; a watcher judges the LoadCell sender's "
+                      "schedule by 1000 us)", highlight=False)
+        for note in refused(stats.scheduling):
+            console.print(f"[yellow]hil replay: {note}[/]; {GRANT_HINT}", highlight=False)
     if stats.bus_broken:
         console.print(f"[red]hil replay: stopped early[/]: {stats.bus_broken}", highlight=False)
     if stats.stopped:

@@ -27,6 +27,7 @@ from rich.console import Console
 from hil.benchconfig import BenchConfig
 from hil.bus import multicast
 from hil.checks import Outcome
+from hil.checks.measurement import format_figure
 from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
@@ -157,7 +158,7 @@ def print_result(console: Console, result: RunResult) -> None:
     for m in result.measurements:
         if m.name.startswith("estimate."):
             continue
-        value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
+        value = "n/a" if math.isnan(m.value) else f"{format_figure(m.value)} {m.unit}"
         style = {Outcome.PASS: "green", Outcome.FAIL: "bold red", Outcome.INFO: "dim"}[m.outcome]
         table.add_row(m.name, value, str(m.limit or ""), f"[{style}]{m.outcome.value}[/]")
     console.print(table)

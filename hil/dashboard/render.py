@@ -70,11 +70,63 @@ def view_lines(
     trend = box(f"trend: the last {window_s:.0f} s", trend_lines(
         recent, trend_w - 3, trend_h, window_s=window_s, has_true_force=has_true),
         trend_w, "blue", pad=0)
-    side = box("now", side_lines(source, snap, checks, frame_rates), side_w, "blue")
+    figures = side_lines(source, snap, checks, frame_rates)
+    side = box("now", figures, side_w, "blue")
     lines = header_lines(source, snap, width, wall_s)
     lines += side_by_side(trend, side, trend_w)
     lines += checks_box(checks, width, has_true_force=has_true)
-    return lines
+    if width >= MIN_WIDTH and len(lines) <= height:
+        return lines
+    return small_lines(source, snap, figures, checks, width=width, height=height,
+                       wall_s=wall_s, needs=(max(MIN_WIDTH, width), len(lines)))
+
+
+#: Narrower than this, the checks' names no longer fit two columns: the compact view instead.
+MIN_WIDTH = 100
+
+
+def small_lines(
+    source: DashboardSource,
+    snap: Snapshot,
+    figures: list[Line],
+    checks: Sequence[Measurement],
+    *,
+    width: int,
+    height: int,
+    wall_s: float,
+    needs: tuple[int, int],
+) -> list[Line]:
+    """The view for a terminal too small for the full one (80x24, say): it says so, then the
+    figures, then the checks that fail or are not judged by their whole names, and how many
+    pass. A failing check is never the one cut off: the figures give way first."""
+    has_true = source.has_true_force
+    shown = [m for m in checks if not (m.name.startswith("estimate.") and has_true)]
+    failing = [m for m in shown if m.outcome is Outcome.FAIL]
+    unjudged = [m for m in shown if _not_judged(m)]
+    passing = sum(m.outcome is Outcome.PASS for m in shown)
+    head = header_lines(source, snap, width, wall_s)[:1]
+    note = Line(f"too small ({width}x{height}; the dashboard needs {needs[0]}x{needs[1]}): "
+                "figures and failing checks only", style="yellow")
+    summary = Line.assemble(
+        ("checks ", "bold"),
+        (f"{len(failing)} failing", "bold red" if failing else "green"),
+        f", {passing} passing",
+        (f", {len(unjudged)} not judged", "yellow") if unjudged else "",
+        "" if shown else (" (waiting for samples)", "dim"))
+    check_rows = []
+    for m in failing:
+        check_rows.append(Line.assemble(("  FAIL ", "bold red"), m.name,
+                                        (f"  {compact(m.value, m.unit)}", ""),
+                                        (f" ({m.limit})" if m.limit else "", "dim")))
+    if unjudged:
+        check_rows.append(Line("  not judged: " + ", ".join(m.name for m in unjudged),
+                               style="dim"))
+    room = max(0, height - len(head) - 1 - 1 - len(check_rows))
+    lines = [*head, note, *figures[:room], summary, *check_rows]
+    for line in lines:
+        if line.cell_len > width:
+            line.truncate(width)
+    return lines[:height] if height > 0 else lines
 
 
 def header_lines(source: DashboardSource, snap: Snapshot, width: int, wall_s: float) -> list[Line]:
@@ -332,6 +384,13 @@ def trend_lines(
     in_band &= present[None, :] & np.isfinite(band_lo)[None, :]
     for r, x in zip(*np.nonzero(in_band), strict=True):
         styles[r][x] = _BAND
+    # The band's edges as lines too: a background colour alone is lost on a monochrome
+    # terminal (and in a copied screen).
+    ok_b = present & np.isfinite(band_lo) & np.isfinite(band_hi)
+    for edge in (band_hi, band_lo):
+        for x, r in zip(np.flatnonzero(ok_b), row_of(edge[ok_b]), strict=True):
+            chars[r][x] = "╌"
+            styles[r][x] = "grey50 " + _BAND
     ok = present & np.isfinite(setp)
     for x, r in zip(np.flatnonzero(ok), row_of(setp[ok]), strict=True):
         chars[r][x] = "┄"
@@ -392,7 +451,7 @@ def trend_lines(
         legend.append("no true force ", style="yellow")
     legend.append("• estimate ", style="bold bright_cyan")
     legend.append("│ measured ", style="grey50")
-    legend.append("  ", style=_BAND)
+    legend.append("╌╌", style="grey50 " + _BAND)
     legend.append(" band ", style="dim")
     legend.append("█", style="green")
     legend.append(" fill ", style="dim")

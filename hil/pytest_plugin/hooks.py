@@ -10,6 +10,7 @@ from collections.abc import Generator
 
 import pytest
 
+from hil.checks.measurement import format_figure
 from hil.pytest_plugin import hookspec
 from hil.pytest_plugin.options import resolve_options
 from hil.pytest_plugin.result import PROPERTY_PREFIX, TEST_CHECKS
@@ -122,7 +123,7 @@ def format_check(d: dict) -> str:
     """A check from its JSON property, as :meth:`Measurement.summary` writes it."""
     value = d.get("value")
     shown = "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) \
-        else f"{value:.6g}"
+        else format_figure(float(value), 6)
     text = f"{d['name']} = {shown} {d.get('unit', '')}"
     if d.get("limit"):
         text += f" (limit {d['limit']})"

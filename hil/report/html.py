@@ -69,7 +69,9 @@ def _page(title: str, body: Iterable[str]) -> str:
 def _value(value: float | None, unit: str) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
-    return f"{value:.4g} {unit}"
+    from hil.checks.measurement import format_figure
+
+    return f"{format_figure(value)} {unit}"
 
 
 def checks_table(checks: list[dict[str, Any]]) -> str:
