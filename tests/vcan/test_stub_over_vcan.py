@@ -208,3 +208,28 @@ def test_the_bench_logs_who_sent_each_frame_over_vcan0(stub, vcan_channel, tmp_p
     assert {m.is_rx for m in bench} == {False}
     assert {m.is_rx for m in controller} == {True}
     assert {m.channel for m in frames} == {channel}
+
+
+def test_fd_frames_reach_bench_and_stub_and_are_counted_over_vcan0(stub, bench, vcan_channel):
+    """Both ends open SocketCAN for CAN FD (``open_bus``), so a 64-byte FD frame on a bench ID
+    is delivered and counted as RejectedLength (docs/protocol.md), not dropped by the kernel
+    uncounted (issue 10)."""
+    sender = can.Bus(interface="socketcan", channel=vcan_channel, fd=True)
+    try:
+        fd_frame = can.Message(arbitration_id=CODEC.frame_id(LoadCell), is_fd=True,
+                               is_extended_id=False, data=bytes(64))
+        sender.send(fd_frame)
+        seen, end = None, time.monotonic() + REPLY_TIMEOUT_S
+        while seen is None and time.monotonic() < end:
+            msg = bench.recv(0.5)
+            if msg is not None and msg.is_fd:
+                seen = msg
+        assert seen is not None and seen.dlc == 64, "the bench's socket never saw the FD frame"
+    finally:
+        sender.shutdown()
+    counter, lengths = 0, []
+    while not any(lengths) and counter < 30:
+        _, before = _exchange(bench, LoadCell(force_lbf=20.0, counter=counter))
+        lengths = [f.rejected_length for f in before if isinstance(f, ControllerStatus)]
+        counter += 1
+    assert any(n >= 1 for n in lengths), f"the stub never counted the FD frame: {lengths}"

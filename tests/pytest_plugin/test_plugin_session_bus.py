@@ -1,0 +1,91 @@
+"""The session's bus is tried once, before the first test: no adapter is one clear session
+error, not the same traceback once per test (issue 10: the README's real-board command printed
+1524 lines); and the plugin reads the bench config."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import QUIET, run
+
+pytest_plugins = ["pytester"]
+
+ROOT = Path(__file__).resolve().parents[2]
+
+TWO_RUNS = """
+def test_one(hil_run):
+    hil_run("paper-step", duration_s=1)
+
+def test_two(hil_run):
+    hil_run("paper-step", duration_s=1)
+
+def test_not_hil():
+    pass
+"""
+
+
+def _no_can0() -> None:
+    if Path("/sys/class/net/can0").exists():
+        pytest.skip("this machine has a can0: the missing-adapter case cannot be made here")
+
+
+def test_the_readme_real_board_command_without_an_adapter_is_one_error():
+    _no_can0()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("CAN_", "VBS_HIL"))}
+    env["VBS_HIL_CONFIG"] = "none"
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "tests/hil", "--hil-bus", "socketcan:can0",
+         "--hil-controller", "external", "--hil-realtime", "-p", "no:randomly", *QUIET],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    output = result.stdout + result.stderr
+    assert result.returncode == pytest.ExitCode.USAGE_ERROR, output
+    assert output.count("the bench's bus cannot be opened") == 1, output
+    assert "socketcan:can0" in output and "Traceback" not in output
+    assert " passed" not in output and " failed" not in output  # no test ran at all
+    assert len(output.splitlines()) < 40, output  # was 1524 lines
+
+
+def test_a_session_without_bench_tests_does_not_need_the_bus(pytester):
+    _no_can0()
+    pytester.makepyfile("def test_plain():\n    pass\n")
+    run(pytester, "--hil-bus", "socketcan:can0").assert_outcomes(passed=1)
+
+
+def test_the_bench_config_gives_the_session_its_bus(pytester, monkeypatch):
+    _no_can0()
+    monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)
+    pytester.makepyfile(TWO_RUNS)
+    (pytester.path / "vbs-hil.toml").write_text('controller = "external"\nclock = "realtime"\n'
+                                                '[bus]\nspec = "socketcan:can0"\n')
+    result = run(pytester)
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    text = "\n".join(result.outlines + result.errlines)
+    assert text.count("the bench's bus cannot be opened") == 1
+    # The command line still wins over the file: a virtual bus and the stub, both tests pass.
+    result = run(pytester, "--hil-bus", "virtual", "--hil-controller", "kf", "--hil-fast")
+    result.assert_outcomes(passed=3)
+    result.stdout.fnmatch_lines([f"hil: bench config {pytester.path / 'vbs-hil.toml'}"])
+
+
+def test_the_bench_configs_limits_reach_every_run(pytester, monkeypatch):
+    monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)
+    pytester.makepyfile("""
+def test_limits(hil_run):
+    result = hil_run("paper-step", duration_s=1)
+    assert str(result.check("valves.max_opens_per_min").limit) == "<= 33"
+""")
+    (pytester.path / "vbs-hil.toml").write_text('[limits]\n"valves.max_opens_per_min" = 33\n')
+    run(pytester).assert_outcomes(passed=1)
+
+
+def test_a_bad_bench_config_stops_the_session_naming_file_and_key(pytester, monkeypatch):
+    monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)
+    pytester.makepyfile("def test_plain():\n    pass\n")
+    (pytester.path / "vbs-hil.toml").write_text('clock = "sometimes"\n')
+    result = run(pytester)
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines(["*vbs-hil.toml: clock: got 'sometimes'*"])
