@@ -1,0 +1,118 @@
+"""``docs/real-board.md``'s first session, as written, against the firmware stub posing as the
+board behind an slcan pseudo-terminal (python-can's real slcan driver, as with a CANable):
+an empty folder, the page's ``vbs-hil.toml``, ``conftest.py`` and test, then
+``hil config`` and ``pytest --hil-bus slcan:/dev/pts/N --hil-controller external
+--hil-realtime``."""
+
+from __future__ import annotations
+
+import os
+import re
+import select
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "real-board.md"
+BIN = Path(sys.executable).parent
+
+
+def blocks(first_line: str) -> str:
+    """The fenced block of the page whose first line is ``first_line``."""
+    for block in re.findall(r"```(?:python|toml)\n(.*?)```", DOC.read_text(), re.S):
+        if block.startswith(first_line):
+            return block
+    raise AssertionError(f"docs/real-board.md has no block starting {first_line!r}")
+
+
+@pytest.fixture
+def board(tmp_path):
+    """``firmware-stub --slcan-pty``: the board, reached through an slcan device."""
+    pytest.importorskip("serial")
+    command = [str(BIN / "firmware-stub"), "--slcan-pty", "--controller", "kf"]
+    stub = subprocess.Popen(command,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL)
+    device, buffer, end = None, b"", time.monotonic() + 60
+    try:
+        while device is None and time.monotonic() < end:
+            ready, _, _ = select.select([stub.stdout], [], [], 1.0)
+            if ready:
+                buffer += os.read(stub.stdout.fileno(), 4096)
+                found = re.search(rb"slcan device: (\S+)", buffer)
+                device = found.group(1).decode() if found else None
+        assert device, buffer
+        yield device
+    finally:
+        stub.terminate()
+        stub.wait(10)
+
+
+def _session(folder: Path, board: str, *clock: str) -> tuple[subprocess.CompletedProcess, Path]:
+    """The page's files in ``folder`` (empty), ``hil config``, then the page's pytest command
+    with ``clock`` added; returns pytest's result and the reset hook's log."""
+    folder.mkdir()
+    (folder / "vbs-hil.toml").write_text(blocks("# vbs-hil.toml"))
+    (folder / "conftest.py").write_text(blocks("# conftest.py"))
+    (folder / "test_board.py").write_text(blocks("# test_board.py"))
+    resets = folder / "resets.log"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("CAN_", "VBS_"))}
+    env["VBS_BOARD_RESET"] = shlex.join(
+        [sys.executable, "-c", f"open({str(resets)!r}, 'a').write('reset\\n')"])
+    env["VBS_BOARD_BOOT_S"] = "0.2"
+    shown = subprocess.run([str(BIN / "hil"), "config"], cwd=folder, env=env,
+                           capture_output=True, text=True, timeout=60)
+    assert re.search(r"controller\s+external\s+vbs-hil.toml:controller", shown.stdout), shown
+    assert re.search(r"clock\s+realtime\s+vbs-hil.toml:clock", shown.stdout), shown
+    result = subprocess.run(
+        [str(BIN / "pytest"), "--hil-bus", f"slcan:{board}", "--hil-controller", "external",
+         "--hil-realtime", *clock, "-p", "no:randomly", "-p", "no:cacheprovider", "-q",
+         "--hil-out", "runs"],
+        cwd=folder, env=env, capture_output=True, text=True, timeout=400)
+    return result, resets
+
+
+def test_the_first_session_passes_in_simulated_time(board, tmp_path):
+    """The page's files with the bench config's clock set to lock-step: the same board, the
+    same hook and test, judged without the wall clock, so it passes on a loaded machine too.
+    (``--hil-fast`` beside the page's ``--hil-realtime`` is refused: one clock.)"""
+    result, _resets = _session(tmp_path / "both", board, "--hil-fast")
+    assert result.returncode == pytest.ExitCode.USAGE_ERROR  # --hil-fast and --hil-realtime
+    folder = tmp_path / "vbs-bench"
+    folder.mkdir()
+    (folder / "vbs-hil.toml").write_text(
+        blocks("# vbs-hil.toml").replace('clock = "realtime"', 'clock = "fast"'))
+    (folder / "conftest.py").write_text(blocks("# conftest.py"))
+    (folder / "test_board.py").write_text(blocks("# test_board.py"))
+    result = subprocess.run(
+        [str(BIN / "pytest"), "--hil-bus", f"slcan:{board}", "-p", "no:randomly", "-p",
+         "no:cacheprovider", "-q"], cwd=folder, capture_output=True, text=True, timeout=400,
+        env={k: v for k, v in os.environ.items() if not k.startswith(("CAN_", "VBS_"))})
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "2 passed" in result.stdout
+
+
+def test_the_first_session_of_docs_real_board(board, tmp_path):
+    """As written: real time against the board. The session's mechanics (the config read, the
+    hook run before each run, every file kept) always; the pass needs a machine that is not
+    overloaded, since the wall clock is what is judged."""
+    folder = tmp_path / "vbs-bench"
+    result, resets = _session(folder, board)
+    output = result.stdout + result.stderr
+    assert result.returncode in (0, 1), output  # ran: no usage or internal error
+    assert re.search(r"\b2 (passed|failed)|1 passed, 1 failed|1 failed, 1 passed", output), output
+    assert resets.read_text().count("reset") == 2  # the hook ran before each run
+    reports = sorted((folder / "runs").rglob("report.json"))
+    assert len(reports) == 2
+    if result.returncode == 0:
+        return
+    failed = set(re.findall(r"^\s+(\w+\.\w+) = .*: FAIL", output, re.M))
+    load, cores = os.getloadavg()[0], os.cpu_count() or 1
+    if failed and all(name.startswith("timing.") for name in failed) and load > cores:
+        pytest.skip(f"real time judged on a machine with load {load:.1f} on {cores} cores: "
+                    f"only timing checks failed ({', '.join(sorted(failed))}); rerun it alone")
+    raise AssertionError(output)
