@@ -180,3 +180,11 @@ def test_defaults_without_a_file(bench):
     assert config.path is None and config.value("controller") == "kf"
     assert config.value("stub_start_timeout_s") >= 40  # the guest took 21.8 s under a flood
     assert config.bus_kwargs() == {} and config.limits == {}
+
+
+def test_hil_watch_takes_its_bus_from_it(bench, capsys):
+    (bench / "vbs-hil.toml").write_text(f'[bus]\nspec = "virtual:cfg-{bench.parent.name}"\n')
+    from hil.cli import main
+
+    assert main(["watch", "--duration", "0.3", "--no-dashboard"]) == 2  # nothing to judge
+    assert f"on virtual:cfg-{bench.parent.name}" in capsys.readouterr().out
