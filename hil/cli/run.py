@@ -107,12 +107,13 @@ def options_from_args(args: argparse.Namespace, out_dir: Path | None,
 
 def _default_out(args: argparse.Namespace, base_folder: Path = Path("runs"),
                  controller: str = "kf") -> tuple[Path, list[Path]]:
-    """A new folder under ``runs/``, made here so that no other run can take it: two runs
-    started in the same second get ``...-HHMMSS`` and ``...-HHMMSS-2``. Returns it and the
-    folders this call created, deepest first (a setup error removes them again)."""
+    """A new folder under ``base_folder`` (``runs/``), made here so that no other run can take
+    it: two runs started in the same second get ``...-HHMMSS`` and ``...-HHMMSS-2``. Returns
+    it and the folders this call created, deepest first (a setup error removes them again)."""
     stem = Path(args.scenario).stem
     base = Path(base_folder) / f"{stem}-{controller}-{time.strftime('%Y%m%d-%H%M%S')}"
-    created = [] if base.parent.exists() else [base.parent]
+    # Every folder made here, deepest first (the bench config's out may be several deep).
+    created = [p for p in (base.parent, *base.parent.parents) if not p.exists()]
     base.parent.mkdir(parents=True, exist_ok=True)
     for n in range(1, 1000):
         candidate = base if n == 1 else base.with_name(f"{base.name}-{n}")
