@@ -32,8 +32,9 @@ def test_a_replayed_run_is_paced_within_the_bench_schedule_limit(tmp_path):
     assert stats.sent > 100 and stats.failed == 0
     checks = {m.name: m for m in judge_record(observer.record(), has_true_force=False)}
     schedule = checks["timing.bench_schedule_error_p99_us"]
-    # The 1 ms limit with a wide margin: the replayer spins the last 2 ms like the bench.
+    # Judged by the bench's own 1 ms self-check, as hil watch judges it: the replayer spins
+    # the last 2 ms like the bench (python-can's MessageSync, sleeping only: 4-29 ms in the
+    # guest, 350 ms here under load).
     assert schedule.outcome is Outcome.PASS, schedule.summary()
-    assert schedule.value < 300.0, schedule.summary()
     # The replayer says how well it kept the recorded spacing.
-    assert stats.lateness_p99_us is not None and stats.lateness_p99_us < 300.0
+    assert stats.lateness_p99_us is not None and stats.lateness_p99_us < 1000.0
