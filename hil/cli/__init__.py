@@ -29,9 +29,25 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+#: Width of tables printed into a pipe or CI log (a terminal's own width is used otherwise).
+PIPE_WIDTH = 120
+
+
+def console():
+    """The subcommands' rich Console: in a terminal, its width; into a pipe or a CI log, lines
+    are never wrapped (a progress line stays one line for grep) and tables get
+    :data:`PIPE_WIDTH` columns instead of rich's default 80."""
+    from rich.console import Console
+
+    out = Console()
+    if out.is_terminal:
+        return out
+    return Console(width=PIPE_WIDTH, soft_wrap=True)
+
+
 def _subcommand_modules() -> list[str]:
     return ["run", "sweep", "tune", "demo", "watch", "check", "replay", "report", "devices",
-            "faults"]
+            "faults", "config"]
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -43,6 +59,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     import importlib
 
     parser = _Parser(prog="hil", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     names = _subcommand_modules()
     for name in [only] if only in names else names:
@@ -54,6 +71,14 @@ def _named_subcommand(argv: Sequence[str]) -> str | None:
     """The subcommand ``argv`` names first, if its first word is one (else None: all of them
     are registered, so that help and a mistyped name read as always)."""
     return argv[0] if argv and argv[0] in _subcommand_modules() else None
+def _version() -> str:
+    """The installed vbs-hil's version (the source tree's, if it is not installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("vbs-hil")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed: pip install -e .)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -26,6 +26,8 @@ from rich.console import Console
 from rich.table import Table
 
 from hil.checks import Measurement, Outcome, Verdict, resolve_limits
+from hil.checks.measurement import format_figure
+from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.errors import ConfigError
 from hil.files import writable_file
@@ -82,7 +84,7 @@ def checks_table(measurements: list[Measurement], *, show_estimate: bool = False
         if m.name.startswith("estimate.") and not show_estimate:
             continue
         unjudged = m.outcome is Outcome.INFO and math.isnan(m.value) and m.limit is not None
-        value = "n/a" if not math.isfinite(m.value) else f"{m.value:.4g} {m.unit}"
+        value = "n/a" if not math.isfinite(m.value) else f"{format_figure(m.value)} {m.unit}"
         if unjudged and m.detail.startswith("not applicable"):  # a fault check, no faults
             outcome = "[dim]n/a[/]"
         elif unjudged:
@@ -135,9 +137,7 @@ def compare_with_report(measurements: list[Measurement], report: dict) -> list[s
 
 
 def _run(args: argparse.Namespace) -> int:
-    console = Console()
-    if not console.is_terminal:
-        console = Console(width=120)
+    console = cli_console()
     if args.json:
         writable_file(args.json, "--json")
     codec = None

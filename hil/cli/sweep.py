@@ -20,6 +20,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hil.benchconfig import load_bench_config
 from hil.cli import EXIT_ABORTED
 from hil.cli.argtypes import MAX_DEADBAND_LBF, bounded_int, deadband_lbf, duration_s
 from hil.errors import ConfigError
@@ -132,6 +133,9 @@ def _run(args: argparse.Namespace) -> int:
     if unknown:
         raise ConfigError(f"got {', '.join(unknown)}; a sweep runs the stub controllers ma, kf",
                           field="--controller")
+    # A sweep runs the stubs on the virtual bus in simulated time: of the bench config only the
+    # limits apply (its bus, clock and controller are a real bench's).
+    limits = load_bench_config().limits
     console = Console()
     if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
         console = Console(width=120)
@@ -155,7 +159,8 @@ def _run(args: argparse.Namespace) -> int:
                           duration_s=args.duration, workers=args.workers,
                           root_seed=args.root_seed, uncertainty=args.uncertainty,
                           backend=backend, table=str(args.table) if args.table else None,
-                          resume=args.resume, on_start=on_start, on_result=on_result)
+                          resume=args.resume, on_start=on_start, on_result=on_result,
+                          limits=limits or None)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -62,7 +62,9 @@ def report_after_run(
     """
     from hil.report.plots import have_matplotlib
 
-    say = console.print if console is not None else print
+    # Plain text: rich markup would take "[plot]" in the hint below for a tag and drop it.
+    say = (lambda text: console.print(text, markup=False, highlight=False)) \
+        if console is not None else print
     if out_dir is None or not (Path(out_dir) / "trace.csv").exists():
         return None
     if not have_matplotlib():

@@ -73,7 +73,9 @@ def _page(title: str, body: Iterable[str]) -> str:
 def _value(value: float | None, unit: str) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
-    return f"{value:.4g} {unit}"
+    from hil.checks.measurement import format_figure
+
+    return f"{format_figure(value)} {unit}"
 
 
 def checks_table(checks: list[dict[str, Any]]) -> str:
@@ -131,7 +133,13 @@ def run_report_html(run: RecordedRun, measurements: list[Measurement], verdict: 
         ("bus", (f"{bus.get('spec')}: {bus.get('frames_sent')} frames sent, "
                  f"{bus.get('frames_received')} received") if bus else None),
         ("bus log", run.bus_log.name if run.bus_log else None),
+        ("scheduling", "; ".join(report.get("scheduling") or []) or None),
     ]))
+    from hil.runner.realtime import GRANT_HINT, refused
+
+    if refused(list(report.get("scheduling") or [])):
+        body.append(f"<p class=\"note\">{_e('; '.join(refused(report['scheduling'])))}: the "
+                    f"bench ran at normal priority; {_e(GRANT_HINT)}</p>")
     failures = report.get("controller_failures") or []
     if failures:
         body.append("<h2>controller failures</h2><ul>" + "".join(

@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_RATE_LBF_PER_S
-from hil.bus.open import parse_bus_spec
+from hil.benchconfig import DEFAULT_STUB_START_TIMEOUT_S
+from hil.bus.open import opened_as, parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
 from hil.faults.bus import check_seams, with_faults
@@ -88,6 +89,9 @@ class RunOptions:
         faults: timed faults over the scenario's own (:mod:`hil.faults`).
         dbc, mapping: the controller's DBC and the mapping of the bench's roles onto it
             (default: ``fixtures/vbs.dbc`` and ``fixtures/vbs.toml``); a stub speaks them too.
+        bus_kwargs: more ``can.Bus`` keywords for the bench's bus (bit rates, FD, a driver's
+            own), from the bench config (:mod:`hil.benchconfig`).
+        stub_start_timeout_s: how long the firmware stub process may take to come up.
     """
 
     scenario: str | Path | Scenario = "paper-step"
@@ -110,6 +114,8 @@ class RunOptions:
     faults: FaultSchedule = field(default_factory=FaultSchedule)
     dbc: str | Path | None = None
     mapping: str | Path | None = None
+    bus_kwargs: dict[str, Any] = field(default_factory=dict)
+    stub_start_timeout_s: float = DEFAULT_STUB_START_TIMEOUT_S
 
 
 @dataclass
@@ -177,12 +183,15 @@ def run_bench(
     *,
     stop: threading.Event | None = None,
     on_loop: Callable[[ClosedLoop], None] | None = None,
+    on_scheduling: Callable[[list[str]], None] | None = None,
 ) -> RunResult:
     """Run one scenario against one controller; see :class:`RunOptions`.
 
     Args:
         stop: set it to end the run early (the report then says ``aborted``).
         on_loop: called with the loop just before it starts (a dashboard attaches here).
+        on_scheduling: real time: called with what the OS granted (SCHED_FIFO, affinity, one
+            sentence each) just before the loop starts, so a refusal is said at once.
 
     Raises:
         ConfigError, BusError, ControllerError: setup problems, with a message for the user.
@@ -231,7 +240,7 @@ def run_bench(
     # so that it inherits it). In lock-step there is no thread to hand to.
     with one_core() if options.fast and link != "lockstep" else contextlib.nullcontext():
         return _run(options, scenario, deadband, model, sensor, codec, settings, limits, stop,
-                    on_loop, faults, link)
+                    on_loop, faults, link, on_scheduling)
 
 
 def _run(
@@ -247,6 +256,7 @@ def _run(
     on_loop: Callable[[ClosedLoop], None] | None,
     faults: FaultSchedule,
     link: str,
+    on_scheduling: Callable[[list[str]], None] | None = None,
 ) -> RunResult:
     # Files first: a folder that cannot be written must fail before a bus or a stub is up.
     created = _missing_folders(options.out_dir) if options.out_dir else []
@@ -258,13 +268,15 @@ def _run(
     ) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(
-            options.bus, options.controller, settings, codec, link)
+            options.bus, options.controller, settings, codec, link,
+            bus_kwargs=options.bus_kwargs, stub_start_timeout_s=options.stub_start_timeout_s)
     except BaseException:
         if recorder is not None:
             recorder.close()
             _remove_setup_files(recorder, created)  # a run that never started leaves nothing
         raise
     scheduling: list[str] = []
+    opened = opened_as(bus)  # what python-can was asked for, before shutdown forgets it
     on_frame = recorder.on_frame if recorder else None
     if faults.of("bus.", "controller."):  # only then: a run without talks to the bus
         bus, on_frame = with_faults(bus, faults, codec, controller, seed=options.seed,
@@ -288,6 +300,8 @@ def _run(
             cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
             # The loop thread gets a core to itself where there is more than one.
             scheduling = configure_realtime(pin_cpu=cpus[-1] if len(cpus) > 1 else None)
+            if on_scheduling is not None:
+                on_scheduling(scheduling)
         try:
             with gc_paused(collect=not options.fast), (
                 contextlib.nullcontext() if options.fast else short_gil_switch()
@@ -310,6 +324,7 @@ def _run(
         result, scheduling, limits, link)
     if hasattr(bus, "fault_counts"):
         report["bus"]["faults"] = bus.fault_counts()
+    report["bus"]["opened"] = opened
     if recorder is not None:
         report["files"] = recorder.digests()
         if recorder.write_error is None:

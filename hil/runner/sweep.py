@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from hil.scenarios import load_scenario
@@ -29,10 +29,15 @@ __all__ = ["KEY_CHECKS", "PAPER_HOLDS", "run_sweep", "study_identity", "summaris
 
 
 def study_identity(scenario: str, duration_s: float | None, root_seed: int,
-                   uncertainty: Uncertainty) -> dict[str, Any]:
-    """What decides every case's draw and result: a results table's header."""
-    return {"scenario": str(scenario), "duration_s": duration_s, "root_seed": root_seed,
-            "uncertainty": uncertainty.to_dict()}
+                   uncertainty: Uncertainty,
+                   limits: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """What decides every case's draw and result: a results table's header (limits only when
+    a bench config sets some: a table judged by other limits is another study)."""
+    identity = {"scenario": str(scenario), "duration_s": duration_s, "root_seed": root_seed,
+                "uncertainty": uncertainty.to_dict()}
+    if limits:
+        identity["limits"] = dict(sorted(limits.items()))
+    return identity
 
 
 def run_sweep(
@@ -48,6 +53,7 @@ def run_sweep(
     backend: Any = None,
     table: str | None = None,
     resume: bool = False,
+    limits: Mapping[str, float] | None = None,
     on_result: Callable[[CaseResult], None] | None = None,
     on_start: Callable[[int, list[CaseResult]], None] | None = None,
     stop: Any = None,
@@ -62,6 +68,7 @@ def run_sweep(
             running only the cases it lacks.
         on_start: called with the number of cases and those the table already holds.
         on_result: called for each case as it finishes.
+        limits: check name -> bound for every case (a bench config's), over the scenario's.
         stop: set it to end the study early; Ctrl-C does too. Either way the result says
             ``complete: false`` and holds the cases that finished.
     """
@@ -78,8 +85,9 @@ def run_sweep(
                       has_depth_profile=loaded.disturbances.has_depth_profile,
                       source=str(scenario))
     cases = make_cases(scenario=str(scenario), controllers=controllers, deadbands_lbf=deadbands,
-                       draws=draws(merged, root_seed, range(seeds)), duration_s=duration_s)
-    identity = study_identity(scenario, duration_s, root_seed, merged)
+                       draws=draws(merged, root_seed, range(seeds)), duration_s=duration_s,
+                       limits=limits)
+    identity = study_identity(scenario, duration_s, root_seed, merged, limits)
     store = ResultsTable(table, identity, resume=resume) if table else None
     start = time.perf_counter()
     results: dict[str, CaseResult] = {}

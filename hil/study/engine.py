@@ -56,6 +56,8 @@ class StudyCase:
     parameters: Mapping[str, float] = field(default_factory=dict)
     duration_s: float | None = None
     draw: int = 0
+    #: check name -> bound over the scenario's and the defaults (a bench config's limits).
+    limits: tuple[tuple[str, float], ...] = ()
 
     @property
     def key(self) -> str:
@@ -105,10 +107,12 @@ def make_cases(
     deadbands_lbf: Iterable[float],
     draws: Sequence[Draw],
     duration_s: float | None = None,
+    limits: Mapping[str, float] | None = None,
 ) -> list[StudyCase]:
     """Every (controller, deadband, draw), in that nesting: draw ``j`` at every pair."""
+    judged_by = tuple(sorted((limits or {}).items()))
     return [StudyCase(str(scenario), c, float(d), dr.seed, dict(dr.parameters), duration_s,
-                      dr.index)
+                      dr.index, judged_by)
             for c in controllers for d in deadbands_lbf for dr in draws]
 
 
@@ -124,7 +128,7 @@ def execute_case(case: StudyCase, stop: Any = None) -> CaseResult:
     options = RunOptions(scenario=case.scenario, controller=case.controller,
                          deadband_lbf=case.deadband_lbf, seed=case.seed,
                          duration_s=case.duration_s, fast=True,
-                         overrides=dict(case.parameters))
+                         overrides=dict(case.parameters), limits=dict(case.limits))
     try:
         result = run_bench(options, stop=stop)
     except HilError as error:

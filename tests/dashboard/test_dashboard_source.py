@@ -93,7 +93,7 @@ def test_a_limit_that_is_no_check_is_shown_not_drawn_over():
     view._source = observer
     frame = view.render().plain
     assert "/min (≤ 4)" in frame
-    assert re.search(r"dashboard +not judged", frame)
+    assert re.search(r"not judged:[^╯]*\bdashboard\b", frame)
     assert "no check named 'valves.no_such_check'" in view._checks[0].detail
 
 

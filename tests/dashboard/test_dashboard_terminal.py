@@ -117,14 +117,15 @@ def test_hil_watch_shows_a_bus_someone_else_drives(tmux, netns, tmp_path):
     assert "gas    n/a: the cylinder is not on the bus" in screen
     assert re.search(r"[•]", screen) and re.search(r"fill │ *[─█]+ *│", screen)
     assert re.search(r"LoadCell jitter p99 \d+ µs", screen)
-    assert re.search(r"stability\.max_overshoot_lbf +not judged", screen)
+    assert re.search(r"not judged:[^╯]*stability\.max_overshoot_lbf", screen)
     assert re.search(r"valves\.max_opens_per_min +\d+ 1/min <= 10 +(pass|FAIL)", screen)
     assert re.search(r"estimate\.rms_error_lbf +[\d.]+ lbf +info", screen)
     tmux.keys("q")
     tmux.wait_for(r"EXIT=\d+", timeout=15, history=200)
     final = tmux.screen(history=200)
     assert re.search(r"EXIT=[012]\b", final), final
-    assert "not judged (10)" in final
+    # 10 need the plant (stability, gas, plant, faults.*); one needs a fault to judge.
+    assert "not judged (11)" in final, final
     assert "Traceback" not in final
     # What was watched was recorded, and judges the same from the file.
     assert watched.stat().st_size > 0
