@@ -89,8 +89,11 @@ def _differences(tmp_path, scenario, controller, deadband, seed, duration) -> li
     differ = []
     for what, a, b in (
         ("verdict", thread.verdict, lockstep.verdict),
-        ("report bus", thread.report["bus"],
-         {**lockstep.report["bus"], "spec": thread.report["bus"]["spec"], "link": "thread"}),
+        # The spec, the link and how python-can opened the bus (interface, channel) say which
+        # link ran; everything else the bus section counts must be the same.
+        ("report bus", {**thread.report["bus"], "opened": None},
+         {**lockstep.report["bus"], "spec": thread.report["bus"]["spec"], "link": "thread",
+          "opened": None}),
         ("checks", _checks(thread.report), _checks(lockstep.report)),
         ("report.json checks", _checks(on_disk["thread"]), _checks(on_disk["lockstep"])),
         ("report.json record", on_disk["thread"]["record"], on_disk["lockstep"]["record"]),
