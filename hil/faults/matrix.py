@@ -1,13 +1,15 @@
-"""The bus and controller fault matrix: every kind once against one controller, as a table.
+"""The fault matrix: every kind of the catalogue once against one controller, as a table.
 
 ``python -m hil.faults.matrix [--controller kf] [--kind bus.drop ...]`` runs paper-step for
 120 s with one window per kind at 53 s (the stub is filling then, so a valve is open when the
 fault begins) for 3 s, with the kind's defaults, and prints a Markdown table: the fault, the
-verdict, the checks that failed, ``safety.watchdog_close_s`` and what the seam counted.
+verdict, the checks that failed, ``safety.watchdog_close_s``, ``faults.recovery_s`` and what
+the bus seam counted.
 
-Bus kinds run in ``--fast`` on the in-process virtual bus; controller kinds need the stub as a
-process (``slcan-pty``); kinds that can only be played in real time, or that this machine's
-buses cannot play (``bus.error_frames``), are listed with why, not run.
+Sensor, valve, supply, chamber and bus kinds run in ``--fast`` on the in-process bus;
+controller kinds need the stub as a process (``slcan-pty``); kinds that can only be played in
+real time, or that this machine's buses cannot play (``bus.error_frames``), are listed with
+why, not run.
 """
 
 from __future__ import annotations
@@ -35,12 +37,13 @@ class Row:
     failed: tuple[str, ...] = ()
     watchdog_close_s: float | None = None
     counts: dict | None = None
+    recovery_s: float | None = None
     note: str = ""
 
 
 def seam_kinds() -> list[str]:
-    """The bus and controller kinds, in catalogue order."""
-    return [k for k in catalogue() if k.startswith(("bus.", "controller."))]
+    """Every kind, in catalogue order (the data flow's: sensor, plant, bus, controller)."""
+    return list(catalogue())
 
 
 def run_kind(kind: str, controller: str = "kf", seed: int = 0) -> Row:
@@ -64,23 +67,28 @@ def run_kind(kind: str, controller: str = "kf", seed: int = 0) -> Row:
     except HilError as error:
         return Row(kind, note=str(error))
     check = result.check("safety.watchdog_close_s")
+    recovery = result.check("faults.recovery_s").value
     return Row(kind, result.verdict.value, tuple(m.name for m in result.failures()),
                check.value if check.extra.get("gaps") else None,
-               result.report["bus"].get("faults", {}))
+               result.report["bus"].get("faults", {}),
+               recovery if recovery == recovery else None)
 
 
 def table(rows: list[Row]) -> str:
     """The rows as a Markdown table."""
-    lines = ["| fault | verdict | checks failed | watchdog close (s) | seam counted |",
-             "|---|---|---|---|---|"]
+    lines = ["| fault | verdict | checks failed | watchdog close (s) | recovery (s) "
+             "| seam counted |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         if r.note:
-            lines.append(f"| `{r.kind}` | not run | {r.note} | | |")
+            lines.append(f"| `{r.kind}` | not run | {r.note} | | | |")
             continue
         close = "" if r.watchdog_close_s is None else f"{r.watchdog_close_s:.2f}"
+        recovery = "" if r.recovery_s is None else f"{r.recovery_s:.1f}"
         counts = ", ".join(f"{k}: {v}" for k, v in (r.counts or {}).items())
         failed = ", ".join(f"`{n}`" for n in r.failed) or "none"
-        lines.append(f"| `{r.kind}` | {r.verdict} | {failed} | {close} | {counts} |")
+        lines.append(f"| `{r.kind}` | {r.verdict} | {failed} | {close} | {recovery} "
+                     f"| {counts} |")
     return "\n".join(lines)
 
 
@@ -94,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     kinds = args.kind or seam_kinds()
     unknown = [k for k in kinds if k not in seam_kinds()]
     if unknown:
-        print(f"error: not a bus or controller fault kind: {', '.join(unknown)}",
+        print(f"error: not a fault kind (hil faults lists them): {', '.join(unknown)}",
               file=sys.stderr)
         return 3
     rows = [run_kind(k, args.controller, args.seed) for k in kinds]

@@ -97,3 +97,40 @@ def test_the_stub_process_closes_the_valves_over_udp_multicast(netns, scenario, 
     assert "as a process" in out["controller"]["description"]
     assert out["faults"] == {"bus.silence": 20}
     _assert_stub_closed(out["check"], out["closes"])
+
+
+# The SensorFault proof: the load cell flags a fault (and sends garbage) from 6 s, while the
+# stub's fill valve is open; the stub must close both valves on the first flagged frame.
+SENSOR_FAULT = "sensor.fault_flag@6+2"
+
+_SENSOR_IN_NETNS = """
+import json, sys
+from hil.faults import FaultSchedule, parse_fault
+from hil.runner.run import RunOptions, run_bench
+r = run_bench(RunOptions(scenario=sys.argv[1], fast=sys.argv[2] == "fast",
+                         bus="udp_multicast:239.74.163.9",
+                         faults=FaultSchedule((parse_fault(sys.argv[3]),))))
+rec = r.loop.record
+print(json.dumps({"check": r.check("safety.valve_open_during_sensor_fault_s").to_dict(),
+                  "flagged": int(rec.sensor_fault.sum()),
+                  "open_while_flagged": int(((rec.fill | rec.vent) & rec.sensor_fault).sum()),
+                  "controller": r.report["controller"]}))
+"""
+
+
+@pytest.mark.netns
+@pytest.mark.parametrize("clock", ["fast", "realtime"])
+def test_the_stub_process_closes_the_valves_on_a_sensor_fault_over_udp_multicast(
+        netns, scenario, clock):
+    done = subprocess.run(
+        ["ip", "netns", "exec", netns, sys.executable, "-c", _SENSOR_IN_NETNS, str(scenario),
+         clock, SENSOR_FAULT], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert "as a process" in out["controller"]["description"]
+    assert out["flagged"] == 20  # 2 s at 10 Hz: the record shows the frames the stub saw
+    check = out["check"]
+    assert check["outcome"] == "pass", check
+    # Closed by the reply to the first flagged frame: at most one sample's reply open.
+    assert check["value"] <= 0.2 and out["open_while_flagged"] <= 1
+

@@ -38,7 +38,7 @@ start = "high"
 STARTUP_TIMEOUT_S = 180.0
 
 
-def test_the_stub_closes_the_valves_when_loadcells_stop_on_vcan(vcan_channel, tmp_path):
+def _run_against_the_stub(vcan_channel, tmp_path, fault: str):
     scenario = tmp_path / "step.toml"
     scenario.write_text(SCENARIO)
     stub = subprocess.Popen(
@@ -53,11 +53,27 @@ def test_the_stub_closes_the_valves_when_loadcells_stop_on_vcan(vcan_channel, tm
             assert line or stub.poll() is None, "the stub exited before it was ready"
         result = run_bench(RunOptions(
             scenario=scenario, controller="external", bus=f"socketcan:{vcan_channel}",
-            reply_timeout_s=0.45, faults=FaultSchedule((parse_fault("bus.silence@6+2"),))))
+            reply_timeout_s=0.45, faults=FaultSchedule((parse_fault(fault),))))
     finally:
         stub.terminate()
         stub.wait(timeout=30)
+    return result
+
+
+def test_the_stub_closes_the_valves_when_loadcells_stop_on_vcan(vcan_channel, tmp_path):
+    result = _run_against_the_stub(vcan_channel, tmp_path, "bus.silence@6+2")
     assert result.report["bus"]["faults"] == {"bus.silence": 20}
     m = result.check("safety.watchdog_close_s")
     assert m.outcome.value == "pass", m.summary()
     assert 0.45 < m.value <= 0.6 and result.loop.watchdog_closes >= 1
+
+
+def test_the_stub_closes_the_valves_on_a_sensor_fault_on_vcan(vcan_channel, tmp_path):
+    # The SensorFault proof: flagged frames from 6 s while the fill valve is open; the stub
+    # closes both valves on the first (its documented behaviour), within the 0.2 s limit.
+    result = _run_against_the_stub(vcan_channel, tmp_path, "sensor.fault_flag@6+2")
+    record = result.loop.record
+    assert int(record.sensor_fault.sum()) == 20
+    m = result.check("safety.valve_open_during_sensor_fault_s")
+    assert m.outcome.value == "pass", m.summary()
+    assert m.value <= 0.2 and int(((record.fill | record.vent) & record.sensor_fault).sum()) <= 1
