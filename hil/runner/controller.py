@@ -125,24 +125,31 @@ class ControllerUnderTest:
         return None
 
 
+def _stub_node(bus: can.BusABC, settings: StubSettings, codec: Codec, **how):
+    """The firmware stub's node on ``bus``, the same for a thread and for lock-step (``how``:
+    how it is served, its poll or its clock)."""
+    from firmware_stub.node import ControllerNode
+
+    return ControllerNode(
+        bus,
+        controller=settings.controller,
+        deadband_lbf=settings.deadband_lbf,
+        kf_fill_rate_lbf_per_s=settings.kf_fill_rate_lbf_per_s,
+        kf_vent_rate_lbf_per_s=settings.kf_vent_rate_lbf_per_s,
+        codec=codec,
+        sample_period_s=settings.sample_period_s,
+        **how,
+    )
+
+
 class StubThread(ControllerUnderTest):
     """The firmware stub on a thread, on its own bus object of the same virtual channel."""
 
     def __init__(self, channel: str, settings: StubSettings, codec: Codec):
-        from firmware_stub.node import ControllerNode
-
         self.description = f"firmware stub '{settings.controller}' on a thread"
         self._bus = can.Bus(interface="virtual", channel=channel)
-        self._node = ControllerNode(
-            self._bus,
-            controller=settings.controller,
-            deadband_lbf=settings.deadband_lbf,
-            kf_fill_rate_lbf_per_s=settings.kf_fill_rate_lbf_per_s,
-            kf_vent_rate_lbf_per_s=settings.kf_vent_rate_lbf_per_s,
-            codec=codec,
-            sample_period_s=settings.sample_period_s,
-            poll_s=0.005,  # a sweep stops hundreds of these: 50 ms each was a tenth of a run
-        )
+        # A sweep stops hundreds of these: a 50 ms poll each was a tenth of a run.
+        self._node = _stub_node(self._bus, settings, codec, poll_s=0.005)
 
     def start(self) -> None:
         self._node.start()
@@ -168,20 +175,9 @@ class StubLockstep(ControllerUnderTest):
     """
 
     def __init__(self, settings: StubSettings, codec: Codec, channel: str = "lockstep"):
-        from firmware_stub.node import ControllerNode
-
         self.description = f"firmware stub '{settings.controller}' in lock-step (no thread)"
         self.bus = LockstepBus(channel)
-        node = ControllerNode(
-            self.bus,
-            controller=settings.controller,
-            deadband_lbf=settings.deadband_lbf,
-            kf_fill_rate_lbf_per_s=settings.kf_fill_rate_lbf_per_s,
-            kf_vent_rate_lbf_per_s=settings.kf_vent_rate_lbf_per_s,
-            codec=codec,
-            sample_period_s=settings.sample_period_s,
-            clock=self.bus.clock,
-        )
+        node = _stub_node(self.bus, settings, codec, clock=self.bus.clock)
         self.bus.connect(node.logic)
 
     def stop(self) -> None:
