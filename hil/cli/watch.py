@@ -35,6 +35,7 @@ from hil.cli.check import add_limit_argument, limits_from, print_checks
 from hil.errors import ConfigError
 from hil.files import check_bus_log_name
 from hil.observer import BusObserver
+from hil.protocol import load_codec
 from hil.recorded import judge_record
 
 
@@ -54,6 +55,11 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         help="also record what is seen (the suffix picks python-can's writer); "
                         "`hil check FILE` judges it again later")
     add_limit_argument(parser)
+    parser.add_argument("--dbc", metavar="FILE",
+                        help="the DBC the bus speaks (default: the bench config's, else "
+                        "fixtures/vbs.dbc)")
+    parser.add_argument("--mapping", metavar="FILE",
+                        help="the mapping of the bench's roles onto --dbc (docs/protocol.md)")
     parser.add_argument("--no-dashboard", dest="dashboard", action="store_false", default=True,
                         help="plain lines every few seconds instead of the live dashboard")
     parser.set_defaults(func=_run)
@@ -93,6 +99,11 @@ def _run(args: argparse.Namespace) -> int:
     bench = load_bench_config()
     bench.override("bus", args.bus, "--bus")
     bench.override_limits(dict(args.limit or []))
+    for key in ("dbc", "mapping"):
+        value = getattr(args, key, None)
+        bench.override(key, Path(value) if value is not None else None, f"--{key}")
+    # The protocol before the bus opens: a mapping that does not fit its DBC is one line.
+    codec = load_codec(bench.value("dbc"), bench.value("mapping"))
     limits = bench.limits
     bus_spec = bench.value("bus")
     if args.log:  # found before the bus opens: a log python-can cannot write, or no folder
@@ -102,7 +113,7 @@ def _run(args: argparse.Namespace) -> int:
                               source=str(args.log.parent), field="--log")
     bus = open_bus(bus_spec, **bench.bus_kwargs())
     spec = bus_spec or _label(opened_as(bus))
-    observer = BusObserver(description=spec)
+    observer = BusObserver(codec, description=spec)
     observer.limits = limits
     listeners: list[can.Listener] = [observer]
     try:
