@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import misbehaving
 import pytest
@@ -18,27 +19,13 @@ from hil.runner.controller import virtual_channel
 from hil.runner.run import RunOptions, run_bench
 
 #: A setpoint step at 5 s: the stub's fill valve is open from 5.0 s to about 9.3 s.
-SCENARIO = """\
-description = "a setpoint step at 5 s, for fault proofs that run in real time"
-plant = "paper"
-duration_s = 12.0
-deadband_lbf = 5.0
-
-[setpoint]
-kind = "square"
-low_lbf = 15.0
-high_lbf = 45.0
-period_s = 10.0
-start = "high"
-"""
+STEP = Path(__file__).parent.parent / "data" / "step-5s.toml"
 SILENCE = "bus.silence@6+2"
 
 
 @pytest.fixture
-def scenario(tmp_path):
-    path = tmp_path / "step.toml"
-    path.write_text(SCENARIO)
-    return path
+def scenario():
+    return STEP
 
 
 def _options(scenario, fast, **kw):

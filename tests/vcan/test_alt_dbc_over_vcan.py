@@ -5,43 +5,27 @@ step, judged on the true force, passes as it does over the shipped DBC."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import time
-
 import pytest
+from vcan_helpers import running_stub
 
 from hil.paths import fixtures_dir
 from hil.runner.run import RunOptions, run_bench
 
 pytestmark = pytest.mark.vcan
 
-STARTUP_TIMEOUT_S = 180.0
-
 
 @pytest.mark.parametrize("deadband_lbf", [5.0, 1.25])
-def test_the_papers_step_passes_over_the_alt_dbc_on_vcan(vcan_channel, deadband_lbf):
+def test_the_papers_step_passes_over_the_alt_dbc_on_vcan(vcan_channel, tmp_path, deadband_lbf):
     dbc, mapping = fixtures_dir() / "vbs-alt.dbc", fixtures_dir() / "vbs-alt.toml"
-    stub = subprocess.Popen(
-        [sys.executable, "-m", "firmware_stub", "--bus", f"socketcan:{vcan_channel}",
-         "--controller", "kf", "--deadband", f"{deadband_lbf:g}",
-         "--dbc", str(dbc), "--mapping", str(mapping)],
-        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
-        end = time.monotonic() + STARTUP_TIMEOUT_S
-        line = ""
-        while not line.startswith("firmware-stub ready") and time.monotonic() < end:
-            line = stub.stdout.readline().decode(errors="replace")
-            assert line or stub.poll() is None, "the stub exited before it was ready"
+    args = ["--bus", f"socketcan:{vcan_channel}", "--controller", "kf",
+            "--deadband", f"{deadband_lbf:g}", "--dbc", str(dbc), "--mapping", str(mapping)]
+    with running_stub(args, tmp_path / "stub.err"):
         # The first 120 s of the paper's step (two holds and a change), in simulated time; the
         # reply timeout is widened for the slow guest, never a limit.
         result = run_bench(RunOptions(
             scenario="paper-step", controller="external", bus=f"socketcan:{vcan_channel}",
             deadband_lbf=deadband_lbf, duration_s=120.0, reply_timeout_s=0.45,
             dbc=dbc, mapping=mapping))
-    finally:
-        stub.terminate()
-        stub.wait(timeout=30)
     assert result.report["protocol"]["dbc"].endswith("vbs-alt.dbc")
     assert result.loop.frames_received > 1000  # the stub's replies really came over vcan
     assert result.verdict.value == "pass", [m.summary() for m in result.failures()]

@@ -9,16 +9,12 @@ protocol over the kernel's CAN stack, not latency.
 
 from __future__ import annotations
 
-import os
-import select
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 
 import can
 import pytest
+from vcan_helpers import Stub, running_stub
 
 from hil.bus import open_bus
 from hil.protocol import (
@@ -34,79 +30,23 @@ pytestmark = pytest.mark.vcan
 
 CODEC = load_codec()
 WATCHDOG_S = 2.0
-# Python starts ~6x slower in the guest; the stub imports python-can, cantools and numpy.
-STARTUP_TIMEOUT_S = 180.0
 REPLY_TIMEOUT_S = 10.0
-
-
-class Stub:
-    """``python -m firmware_stub ...`` as a child process, its stdout read line by line."""
-
-    def __init__(self, args: list[str], stderr_path):
-        self._stderr_path = stderr_path
-        self._stderr = open(stderr_path, "wb")  # noqa: SIM115 - closed in close()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "firmware_stub", *args],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=self._stderr,
-        )
-        self._buffer = b""
-
-    def readline(self, timeout: float) -> str:
-        fd = self.proc.stdout.fileno()
-        end = time.monotonic() + timeout
-        while b"\n" not in self._buffer:
-            ready, _, _ = select.select([fd], [], [], max(0.0, end - time.monotonic()))
-            if not ready:
-                raise AssertionError(f"firmware-stub printed no line in {timeout} s")
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                raise AssertionError(f"firmware-stub exited early: {self.stderr()}")
-            self._buffer += chunk
-        line, _, self._buffer = self._buffer.partition(b"\n")
-        return line.decode()
-
-    def stderr(self) -> str:
-        self._stderr.flush()
-        with open(self._stderr_path, "rb") as f:
-            return f.read().decode(errors="replace")
-
-    def stop(self, timeout: float = 30.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            self.proc.wait(timeout)
-        return self.proc.returncode
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-        self.proc.stdout.close()
-        self._stderr.close()
 
 
 @pytest.fixture
 def stub(vcan_channel, tmp_path) -> Iterator[Stub]:
-    child = Stub(
-        [
-            "--bus", f"socketcan:{vcan_channel}",
-            # The moving average acts on its first sample; the Kalman filter waits ~4 s to
-            # converge (firmware_stub/controllers.py), and this test answers from frame 0.
-            "--controller", "ma",
-            "--setpoint", "0",
-            "--deadband", "1",
-            "--watchdog", str(WATCHDOG_S),
-        ],
-        stderr_path=tmp_path / "stub.err",
-    )  # fmt: skip
-    try:
-        ready = child.readline(STARTUP_TIMEOUT_S)
-        assert ready.startswith("firmware-stub ready"), ready
-        assert vcan_channel in ready, ready
+    args = [
+        "--bus", f"socketcan:{vcan_channel}",
+        # The moving average acts on its first sample; the Kalman filter waits ~4 s to
+        # converge (firmware_stub/controllers.py), and this test answers from frame 0.
+        "--controller", "ma",
+        "--setpoint", "0",
+        "--deadband", "1",
+        "--watchdog", str(WATCHDOG_S),
+    ]  # fmt: skip
+    with running_stub(args, tmp_path / "stub.err") as child:
+        assert vcan_channel in child.ready, child.ready
         yield child
-    finally:
-        child.close()
 
 
 @pytest.fixture

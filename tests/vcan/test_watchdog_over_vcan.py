@@ -9,55 +9,26 @@ emulation), never the watchdog or the limit.
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import time
+from pathlib import Path
 
 import pytest
+from vcan_helpers import running_stub
 
 from hil.faults import FaultSchedule, parse_fault
 from hil.runner.run import RunOptions, run_bench
 
 pytestmark = pytest.mark.vcan
 
-#: A setpoint step at 5 s: the stub fills from 5 s on, so the valve is open when the silence
-#: begins and the watchdog has something to close.
-SCENARIO = """\
-description = "a setpoint step at 5 s"
-plant = "paper"
-duration_s = 12.0
-deadband_lbf = 5.0
-
-[setpoint]
-kind = "square"
-low_lbf = 15.0
-high_lbf = 45.0
-period_s = 10.0
-start = "high"
-"""
-STARTUP_TIMEOUT_S = 180.0
+#: The stub fills from 5 s on, so the valve is open when a fault from 6 s begins.
+SCENARIO = Path(__file__).parent.parent / "data" / "step-5s.toml"
 
 
 def _run_against_the_stub(vcan_channel, tmp_path, fault: str):
-    scenario = tmp_path / "step.toml"
-    scenario.write_text(SCENARIO)
-    stub = subprocess.Popen(
-        [sys.executable, "-m", "firmware_stub", "--bus", f"socketcan:{vcan_channel}",
-         "--controller", "kf", "--deadband", "5"],
-        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
-        end = time.monotonic() + STARTUP_TIMEOUT_S
-        line = ""
-        while not line.startswith("firmware-stub ready") and time.monotonic() < end:
-            line = stub.stdout.readline().decode(errors="replace")
-            assert line or stub.poll() is None, "the stub exited before it was ready"
-        result = run_bench(RunOptions(
-            scenario=scenario, controller="external", bus=f"socketcan:{vcan_channel}",
+    args = ["--bus", f"socketcan:{vcan_channel}", "--controller", "kf", "--deadband", "5"]
+    with running_stub(args, tmp_path / "stub.err"):
+        return run_bench(RunOptions(
+            scenario=SCENARIO, controller="external", bus=f"socketcan:{vcan_channel}",
             reply_timeout_s=0.45, faults=FaultSchedule((parse_fault(fault),))))
-    finally:
-        stub.terminate()
-        stub.wait(timeout=30)
-    return result
 
 
 def test_the_stub_closes_the_valves_when_loadcells_stop_on_vcan(vcan_channel, tmp_path):
