@@ -123,6 +123,13 @@ class BenchConfig:
                 if k.startswith("limits.")}
 
     @property
+    def file_limits(self) -> dict[str, float]:
+        """Check name → bound, from the file alone: a bench's defaults, which a scenario's own
+        limits override (``--limit`` overrides both)."""
+        return {k.removeprefix("limits."): s.value for k, s in self.settings.items()
+                if k.startswith("limits.") and not s.source.startswith("--")}
+
+    @property
     def fast(self) -> bool:
         return self.value("clock") == "fast"
 

@@ -135,7 +135,7 @@ def _run(args: argparse.Namespace) -> int:
                           field="--controller")
     # A sweep runs the stubs on the virtual bus in simulated time: of the bench config only the
     # limits apply (its bus, clock and controller are a real bench's).
-    limits = load_bench_config().limits
+    limits = load_bench_config().file_limits
     console = Console()
     if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
         console = Console(width=120)

@@ -152,7 +152,7 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
                 break
             out_dir = test_folder() / f"{label}-{n}"
         opts = dataclasses.replace(
-            base, limits={**session.options.limits, **bench_limits, **(limits or {})},
+            base, bench_limits=session.options.limits, limits={**bench_limits, **(limits or {})},
             out_dir=out_dir, bus_kwargs=session.bus_kwargs_for(base.bus),
             stub_start_timeout_s=session.options.stub_start_timeout_s)
         with _bench(session, item, opts.bus, kind), _dashboard(request.config, session) as on_loop:

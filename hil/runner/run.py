@@ -81,7 +81,9 @@ class RunOptions:
         out_dir: where to write the files; None writes none.
         bus_log: the bus log's file name (its suffix picks python-can's writer).
         controller_latency_s: fast mode: when after each sample the reply takes effect.
-        limits: check name → bound, over the scenario's and the defaults.
+        limits: check name → bound, over the scenario's and the defaults (``--limit``, a test's).
+        bench_limits: check name → bound of the bench config, over the defaults and under the
+            scenario's: a scenario's stricter limit is never loosened by a bench-wide one.
         plant: a plant profile name or path over the scenario's.
         overrides: study parameters by name (``fill_rate_factor``, ``noise_sigma_lbf``, ...:
             :mod:`hil.study.parameters`), applied over the plant profile and these options.
@@ -107,6 +109,7 @@ class RunOptions:
     controller_latency_s: float = CONTROLLER_LATENCY_S
     reply_timeout_s: float = REPLY_TIMEOUT_S
     limits: dict[str, float] = field(default_factory=dict)
+    bench_limits: dict[str, float] = field(default_factory=dict)
     plant: str | None = None
     overrides: Mapping[str, float] = field(default_factory=dict)
     kf_fill_rate_lbf_per_s: float = DEFAULT_FILL_RATE_LBF_PER_S
@@ -235,7 +238,7 @@ def run_bench(
         options.controller if options.controller != "external" else "kf", deadband,
         options.kf_fill_rate_lbf_per_s, options.kf_vent_rate_lbf_per_s, sensor.period_s,
         dbc=str(codec.path), mapping=str(codec.mapping_path))
-    limits = {**scenario.limit_overrides(), **options.limits}
+    limits = {**options.bench_limits, **scenario.limit_overrides(), **options.limits}
     # Simulated time: bench and stub thread on one core (entered before the stub thread starts,
     # so that it inherits it). In lock-step there is no thread to hand to.
     with one_core() if options.fast and link != "lockstep" else contextlib.nullcontext():

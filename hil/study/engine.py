@@ -56,7 +56,7 @@ class StudyCase:
     parameters: Mapping[str, float] = field(default_factory=dict)
     duration_s: float | None = None
     draw: int = 0
-    #: check name -> bound over the scenario's and the defaults (a bench config's limits).
+    #: a bench config's limits: check name -> bound over the defaults, under the scenario's.
     limits: tuple[tuple[str, float], ...] = ()
 
     @property
@@ -128,7 +128,7 @@ def execute_case(case: StudyCase, stop: Any = None) -> CaseResult:
     options = RunOptions(scenario=case.scenario, controller=case.controller,
                          deadband_lbf=case.deadband_lbf, seed=case.seed,
                          duration_s=case.duration_s, fast=True,
-                         overrides=dict(case.parameters), limits=dict(case.limits))
+                         overrides=dict(case.parameters), bench_limits=dict(case.limits))
     try:
         result = run_bench(options, stop=stop)
     except HilError as error:

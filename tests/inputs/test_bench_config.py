@@ -10,6 +10,7 @@ from importlib import metadata
 import pytest
 
 from hil.benchconfig import load_bench_config
+from hil.paths import fixtures_dir
 from tests.inputs.conftest import assert_refused, hil
 
 
@@ -188,3 +189,24 @@ def test_hil_watch_takes_its_bus_from_it(bench, capsys):
 
     assert main(["watch", "--duration", "0.3", "--no-dashboard"]) == 2  # nothing to judge
     assert f"on virtual:cfg-{bench.parent.name}" in capsys.readouterr().out
+
+
+def test_a_bench_wide_limit_never_loosens_a_scenarios_own(bench, capsys):
+    # The bench config's limits are the bench's defaults: a scenario that asks for a stricter
+    # bound is judged by it (a looser file would turn its fail into a pass); --limit still wins.
+    scenario = bench / "strict.toml"
+    scenario.write_text((fixtures_dir() / "scenarios" / "paper-step.toml").read_text()
+                        + '\n[limits]\n"valves.max_opens_per_min" = 0.5\n')
+    (bench / "vbs-hil.toml").write_text('[limits]\n"valves.max_opens_per_min" = 20\n'
+                                        '"gas.waste_ratio" = 9\n')
+    code, _err = hil(capsys, "run", "--no-dashboard", "--scenario", scenario, "--controller",
+                     "ma", "--deadband", "5", "--duration", "60", "--out", bench / "a")
+    report = json.loads((bench / "a" / "report.json").read_text())
+    assert report["record"]["limits"] == {"valves.max_opens_per_min": 0.5,
+                                          "gas.waste_ratio": 9.0}
+    assert code == 1 and report["verdict"] == "fail"
+    code, _err = hil(capsys, "run", "--no-dashboard", "--scenario", scenario, "--controller",
+                     "ma", "--deadband", "5", "--duration", "60", "--out", bench / "b",
+                     "--limit", "valves.max_opens_per_min=20")
+    report = json.loads((bench / "b" / "report.json").read_text())
+    assert report["record"]["limits"]["valves.max_opens_per_min"] == 20.0
