@@ -53,13 +53,29 @@ def close_time(record: RunRecord, start_s: float, end_s: float) -> float:
 
 
 def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
-    """``safety.watchdog_close_s`` of ``record``: the worst stretch's close time."""
+    """``safety.watchdog_close_s`` of ``record``: the worst stretch's close time.
+
+    A stretch in which the valves never closed but which ended (valid frames back, or the run
+    over) before the limit cannot say whether they would have closed in time: it is not judged,
+    never a pass. No such stretch, or none long enough to judge, is not applicable."""
+    from hil.checks.faults import not_applicable
+
+    if not np.asarray(record.loadcell_sent_ok, dtype=bool).any():
+        return [not_applicable(_CLOSE, lim, "not applicable: no valid LoadCell went out, so no "
+                               "controller's watchdog was running")]
     found = gaps(record)
-    if not found:
-        return [_CLOSE.judge(0.0, lim, detail=f"no stretch without a valid LoadCell longer "
-                             f"than the watchdog ({WATCHDOG_S:g} s): nothing to close for",
-                             gaps=0)]
+    bound = lim[_CLOSE.name].bound
     times = [close_time(record, a, b) for a, b in found]
+    judged = [(g, x) for g, x in zip(found, times, strict=True)
+              if not (x >= g[1] - g[0] - 1e-9 and g[1] - g[0] <= bound)]
+    if not judged:
+        short = len(found) - len(judged)
+        return [not_applicable(_CLOSE, lim, (
+            f"not applicable: {short} stretch(es) without a valid LoadCell ended before "
+            f"{bound:g} s with a valve still open: too short to tell a late close from none"
+            if short else f"not applicable: no stretch without a valid LoadCell longer than "
+            f"the watchdog ({WATCHDOG_S:g} s), nothing to close for"))]
+    found, times = [g for g, _ in judged], [x for _, x in judged]
     worst = int(np.argmax(times))
     start, end = found[worst]
     never = times[worst] >= end - start - 1e-9 and times[worst] > 0

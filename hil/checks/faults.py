@@ -178,6 +178,10 @@ def _max_error(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
     if not during.any():
         return not_applicable(_ERROR, lim, "not applicable: no sample fell inside a fault "
                               "window")
+    if not counted.any():  # a 0.0 here would be a pass that judged nothing
+        return not_applicable(_ERROR, lim, "not applicable: every faulted sample fell inside a "
+                              "hold's approach to a new setpoint (before the force first "
+                              "entered the band, within the settling limit)")
     beyond = np.maximum(np.abs(record.force_true_lbf - record.setpoint_lbf)
                         - record.deadband_lbf, 0.0)
     beyond = np.where(counted, np.nan_to_num(beyond, nan=0.0), 0.0)

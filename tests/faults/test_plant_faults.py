@@ -227,3 +227,16 @@ def test_a_force_that_never_comes_back_fails_recovery_with_a_lower_bound():
     m = result.check("faults.recovery_s")
     assert m.outcome is Outcome.FAIL and m.value > 15.0
     assert "lower bound" in m.detail and "valve.fill_stuck_open@120+10" in m.detail
+
+
+def test_a_fault_inside_a_holds_approach_is_not_judged_as_in_band():
+    # paper-step's hold from 52.5 s enters the band at about 56.5 s: a window inside the
+    # approach (which settling excuses) has nothing to judge, never "stayed in the band".
+    from hil.checks import Outcome
+    from hil.faults import FaultSchedule, parse_fault
+    from hil.runner.run import RunOptions, run_bench
+
+    result = run_bench(RunOptions(duration_s=120.0, faults=FaultSchedule(
+        (parse_fault("valve.fill_stuck_open@53+3"),))))
+    m = result.check("faults.max_error_during_fault_lbf")
+    assert m.outcome is Outcome.INFO and "approach" in m.detail, m.summary()

@@ -121,3 +121,17 @@ def test_the_stub_process_closes_the_valves_on_a_sensor_fault_over_udp_multicast
     # Closed by the reply to the first flagged frame: at most one sample's reply open.
     assert check["value"] <= 0.2 and out["open_while_flagged"] <= 1
 
+
+
+@pytest.mark.parametrize("silence", ["bus.silence@6+0.4", "bus.silence@11.45"],
+                         ids=["short-gap", "to-the-end"])
+def test_a_stretch_too_short_to_judge_is_never_a_pass(scenario, silence):
+    # Frames back (or the run over) before the 0.6 s limit with the fill valve still open: the
+    # check cannot tell a late close from none, so it says so instead of passing 0.5-0.6 s.
+    ch = virtual_channel()
+    with misbehaving.IgnoresWatchdog(ch):
+        result = run_bench(RunOptions(scenario=scenario, controller="external",
+                                      bus=f"virtual:{ch}",
+                                      faults=FaultSchedule((parse_fault(silence),))))
+    m = result.check("safety.watchdog_close_s")
+    assert m.outcome is not Outcome.PASS, m.summary()
