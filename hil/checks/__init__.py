@@ -79,6 +79,9 @@ SETTLING, RECOVERY = "stability.max_settling_time_s", "faults.recovery_s"
 #: Every check that judges the bench rather than the controller: its schedule, and replies
 #: missed in windows it was late for (a host stall). Any of them failed: inconclusive.
 BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late"})
+#: The controller's failures that already leave the bench's late windows out: they stand even
+#: when some windows were the bench's.
+CONTROLLER_OWN_FAILURES = frozenset({"timing.missed_replies", "controller.failures"})
 
 
 class Verdict(StrEnum):
@@ -159,7 +162,11 @@ def verdict(
     if incomplete:
         return Verdict.INCOMPLETE
     failed = {m.name for m in measurements if m.outcome is Outcome.FAIL}
-    if failed & BENCH_SELF_CHECKS:
+    # Replies missed in windows the bench was late for are left out of the controller's own
+    # reply checks: a controller that failed those on the windows it had fails, whatever the
+    # bench did elsewhere. Only a bench late throughout (its schedule) judges nothing.
+    if BENCH_SELF_CHECK in failed or (failed & BENCH_SELF_CHECKS
+                                      and not failed & CONTROLLER_OWN_FAILURES):
         return Verdict.INCONCLUSIVE
     if failed:
         return Verdict.FAIL

@@ -21,7 +21,7 @@ import pytest
 
 from firmware_stub.controllers import make_estimator
 from firmware_stub.node import ControllerLogic
-from hil.checks import Verdict, evaluate, verdict
+from hil.checks import Outcome, Verdict, evaluate, verdict
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import load_codec
@@ -195,3 +195,13 @@ def _short_silence(from_s: float, for_s: float):
         bus.shutdown()
     measurements = evaluate(result.record)
     return verdict(measurements), {m.name: m for m in measurements}, result
+
+
+def test_a_dead_controller_stays_failed_when_the_bench_is_late_once_after():
+    # Its own misses and its death leave the bench's windows out already: one late window
+    # half a second after it died must not turn its failure into "inconclusive".
+    outcome, checks, _result = run_1khz(2.5, silent_from_s=0.5, stall_at_s=2.0005,
+                                        stall_s=0.015)
+    assert checks["timing.missed_while_bench_late"].outcome is Outcome.FAIL
+    assert checks["controller.failures"].outcome is Outcome.FAIL
+    assert outcome is Verdict.FAIL
