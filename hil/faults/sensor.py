@@ -88,8 +88,9 @@ def _gain(sensor, window, r):
 
 
 def _noise(sensor, window, r):
-    inner = sensor.sensor
-    return _adc(sensor, r, inner.last_filtered_lbf + window.params["k"] * inner.last_noise_lbf)
+    # (k - 1) more of the sample's own noise on the reading as it stands: the faults applied
+    # before this one (an offset, a gain) stay.
+    return _adc(sensor, r, r.force_lbf + (window.params["k"] - 1.0) * sensor.sensor.last_noise_lbf)
 
 
 def _spikes(sensor, window, r):

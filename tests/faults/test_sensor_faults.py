@@ -86,6 +86,22 @@ def test_noise_is_k_times_the_load_cells_own():
     assert 3.5 < ratio < 6.5
 
 
+def test_noise_keeps_the_faults_applied_before_it():
+    # An offset and then noise at k = 1 (no more noise than the load cell's own): the reading
+    # is the offset's alone; the noise fault must not rebuild it from the healthy cell.
+    def run_with(*specs):
+        faults = FaultSchedule(tuple(parse_fault(x) for x in specs))
+        return run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=40.0, seed=4,
+                                    faults=faults)).loop.record
+
+    offset_only = run_with("sensor.offset@10:offset_lbf=30")
+    both = run_with("sensor.offset@10:offset_lbf=30", "sensor.noise@20:k=1")
+    w = both.t_s >= 20.0
+    assert np.mean(error_lbf(both)[w]) > 25.0
+    np.testing.assert_allclose(both.force_measured_lbf, offset_only.force_measured_lbf,
+                               atol=0.02)
+
+
 def test_spikes_are_outliers_with_their_probability():
     rec = run(f"sensor.spikes@{START}+15:amplitude_lbf=40,probability=0.3").loop.record
     w = window(rec)
