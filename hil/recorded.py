@@ -374,15 +374,24 @@ def verify_files(folder: Path, report: dict[str, Any]) -> None:
 
 def _codec_of(report: dict | None) -> Codec | None:
     """The codec of the DBC and mapping a run spoke (``report.json``'s ``protocol``), None for
-    the repository's own or when the files are no longer there."""
+    a report from before the protocol was recorded (the repository's own DBC).
+
+    Raises:
+        ConfigError: the files it names are no longer there: judging its bus log through the
+            default DBC would find none of its frames and pass on nothing.
+    """
     protocol = (report or {}).get("protocol")
     if not isinstance(protocol, dict):
         return None
     dbc, mapping = protocol.get("dbc"), protocol.get("mapping")
     if not (isinstance(dbc, str) and isinstance(mapping, str)):
         return None
-    if not (Path(dbc).is_file() and Path(mapping).is_file()):
-        return None
+    missing = [p for p in (dbc, mapping) if not Path(p).is_file()]
+    if missing:
+        raise ConfigError(
+            f"the run spoke {dbc} through {mapping}, and {' and '.join(missing)} is no longer "
+            "there: give the files with --dbc FILE --mapping FILE", source="report.json",
+            field="protocol")
     return load_codec(dbc, mapping)
 
 

@@ -124,8 +124,9 @@ def test_hil_watch_shows_a_bus_someone_else_drives(tmux, netns, tmp_path):
     tmux.wait_for(r"EXIT=\d+", timeout=15, history=200)
     final = tmux.screen(history=200)
     assert re.search(r"EXIT=[012]\b", final), final
-    # 10 need the plant (stability, gas, plant, faults.*); one needs a fault to judge.
-    assert "not judged (11)" in final, final
+    # 10 need the plant (stability, gas, plant, faults.*); one needs a fault to judge, one a
+    # stretch without LoadCells (the fail-safe).
+    assert "not judged (12)" in final, final
     assert "Traceback" not in final
     # What was watched was recorded, and judges the same from the file.
     assert watched.stat().st_size > 0
