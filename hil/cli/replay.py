@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 import threading
 from pathlib import Path
 
@@ -94,4 +95,10 @@ def _run(args: argparse.Namespace) -> int:
         console.print(f"[red]hil replay: stopped early[/]: {stats.bus_broken}", highlight=False)
     if stats.stopped:
         return 130
+    if stats.sent == 0 and stats.skipped:
+        # Nothing of the log went out: a watcher would judge an empty bus, not this log.
+        print(f"hil replay: error: --frames {args.frames}: no frame of {args.log} matched "
+              f"({stats.skipped} left out); expected DBC message names or IDs the log holds",
+              file=sys.stderr)
+        return 3
     return 1 if stats.failed else 0

@@ -120,6 +120,15 @@ def _collect(bus: can.BusABC, until_quiet_s: float = 0.3) -> list[can.Message]:
     return got
 
 
+def test_replay_of_frames_the_log_does_not_hold_is_a_setup_error(recorded, capsys):
+    # 0x7FF is no frame of the bench's log: sending nothing and exiting 0 would leave a
+    # watcher judging an empty bus.
+    code = main(["replay", str(recorded), "--bus", "virtual:replay-none", "--fast",
+                 "--frames", "0x7FF"])
+    err = capsys.readouterr().err
+    assert code == 3 and "--frames 0x7FF: no frame of" in err
+
+
 def test_replay_sends_every_frame_in_order_fast_and_in_real_time(recorded, capsys):
     logged = list(can.LogReader(str(recorded)))
     channel = f"replay-{uuid.uuid4().hex[:8]}"
