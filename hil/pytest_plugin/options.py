@@ -253,6 +253,8 @@ def resolve_options(config: pytest.Config) -> HilOptions:
         if value is None and ini(f"hil_{name}"):
             base = config.inipath.parent if config.inipath else config.rootpath
             value = base / ini(f"hil_{name}")
+        if value is None:  # the bench config's, relative to its file (as hil run reads it)
+            value = bench.value(name)
         protocol[name] = Path(value).absolute() if value is not None else None
     if protocol["dbc"] is not None or protocol["mapping"] is not None:
         from hil.errors import HilError

@@ -89,3 +89,20 @@ def test_a_bad_bench_config_stops_the_session_naming_file_and_key(pytester, monk
     result = run(pytester)
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     result.stderr.fnmatch_lines(["*vbs-hil.toml: clock: got 'sometimes'*"])
+
+
+def test_the_bench_configs_dbc_reaches_every_run(pytester, monkeypatch):
+    # hil run and hil config read the file's dbc and mapping: the session must speak them too,
+    # not pass on the fixture protocol while the board's DBC is never exercised.
+    from hil.paths import fixtures_dir
+
+    monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)
+    for name in ("vbs-alt.dbc", "vbs-alt.toml"):
+        (pytester.path / name).write_bytes((fixtures_dir() / name).read_bytes())
+    pytester.makepyfile("""
+def test_protocol(hil_run):
+    result = hil_run("paper-step", duration_s=2)
+    assert result.report["protocol"]["dbc"].endswith("vbs-alt.dbc"), result.report["protocol"]
+""")
+    (pytester.path / "vbs-hil.toml").write_text('dbc = "vbs-alt.dbc"\nmapping = "vbs-alt.toml"\n')
+    run(pytester).assert_outcomes(passed=1)
