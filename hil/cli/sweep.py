@@ -2,7 +2,8 @@
 Monte-Carlo studies of it under uncertainty (``--study FILE``), on local processes or Dask.
 
 Exit codes: 0 done (and, on the nominal plant, the paper's table agrees), 1 a row disagrees with
-the paper, 3 usage or setup error, 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP
+the paper, 2 a case ended in error or inconclusive (its row is undetermined), 3 usage or setup
+error, 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP
 (what finished is kept: ``--table``, ``--json``).
 """
 
@@ -94,8 +95,11 @@ def render_table(sweep: dict[str, Any], wall_s: float) -> Table:
            f" [red]INTERRUPTED: {sweep['cases_finished']} of {sweep['cases_total']} cases[/]"),
         caption="medians across draws, judged on the true plant force", pad_edge=False)
     for row in sweep["rows"]:
+        unjudged = row["errors"] + row["inconclusive"]
         verdict = (f"[green]holds {row['passed']}/{row['runs']}[/]" if row["holds"]
-                   else f"[red]fails {row['runs'] - row['passed']}/{row['runs']}[/]")
+                   else f"[red]fails {row['runs'] - row['passed']}/{row['runs']}[/]"
+                   if row["holds"] is False
+                   else f"[yellow]undetermined: {unjudged}/{row['runs']} not judged[/]")
         paper = {True: "holds", False: "fails", None: "-"}[row["paper_holds"]]
         agrees = {True: " [green]✓[/]", False: " [red]✗[/]", None: ""}[row["agrees_with_paper"]]
         table.add_row(
@@ -190,7 +194,10 @@ def _run(args: argparse.Namespace) -> int:
 
         console.print(f"report: {write_sweep_report(sweep, args.html)}")
     disagree = [r for r in sweep["rows"] if r["agrees_with_paper"] is False]
-    return 1 if disagree else 0
+    if disagree:
+        return 1
+    # A case in error or inconclusive judged nothing: the study is not done, whatever agrees.
+    return 2 if any(r["holds"] is None for r in sweep["rows"]) else 0
 
 
 def _resolve(args: argparse.Namespace) -> None:

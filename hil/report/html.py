@@ -239,7 +239,8 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
     rows = []
     for r in sweep.get("rows", []):
         holds = f"holds {r['passed']}/{r['runs']}" if r["holds"] else (
-            f"fails {r['runs'] - r['passed']}/{r['runs']}")
+            f"fails {r['runs'] - r['passed']}/{r['runs']}" if r["holds"] is False
+            else f"undetermined ({r['runs'] - r['passed']}/{r['runs']} not pass or fail)")
         paper = {True: "holds", False: "fails", None: "-"}[r.get("paper_holds")]
         agrees = {True: " ✓", False: " ✗", None: ""}[r.get("agrees_with_paper")]
         rows.append(

@@ -120,7 +120,9 @@ def run_sweep(
         if store is not None:
             store.close()
     ordered = [results[c.key] for c in cases if c.key in results]
-    out = summarise(ordered, controllers, deadbands, nominal=not merged)
+    # The paper's verdicts are its own run's: the paper's scenario, whole, on the nominal plant.
+    paper_run = not merged and str(scenario) == "paper-step" and duration_s is None
+    out = summarise(ordered, controllers, deadbands, nominal=paper_run)
     out.update({
         "scenario": scenario, "seeds": seeds, "root_seed": root_seed,
         "uncertainty": merged.to_dict(), "complete": complete,
@@ -148,15 +150,22 @@ def summarise(results: Sequence[CaseResult], controllers: Sequence[str],
             if not mine:
                 continue
             passed = sum(r["verdict"] == "pass" for r in mine)
+            failed = sum(r["verdict"] == "fail" for r in mine)
             cycling = sum((r["stability.limit_cycle_segments"] or 0) > 0 for r in mine)
             paper = PAPER_HOLDS.get((controller, float(deadband))) if nominal else None
-            holds = passed == len(mine)
+            # Holds or fails only on judged cases: a case in error or inconclusive says
+            # nothing of the controller, so a row with one is undetermined (None), never a
+            # "fails" that agrees with the paper.
+            holds = (passed == len(mine)) if passed + failed == len(mine) else None
             rows.append({
                 "controller": controller, "deadband_lbf": deadband, "runs": len(mine),
                 "passed": passed, "pass_rate": passed / len(mine),
                 "errors": sum(r["verdict"] == "error" for r in mine),
+                "inconclusive": len(mine) - passed - failed
+                - sum(r["verdict"] == "error" for r in mine),
                 "limit_cycling_runs": cycling, "holds": holds, "paper_holds": paper,
-                "agrees_with_paper": None if paper is None else paper == holds,
+                "agrees_with_paper": None if paper is None or holds is None
+                else paper == holds,
                 **{f"median_{k}": _median([r[k] for r in mine])
                    for k in ("openings", *KEY_CHECKS)},
             })
