@@ -16,6 +16,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from hil.benchconfig import load_bench_config
 from hil.cli import EXIT_ABORTED
 from hil.cli.argtypes import (
     MAX_DEADBAND_LBF,
@@ -208,7 +209,8 @@ def _run(args: argparse.Namespace) -> int:
         uncertainty = load_study(args.study).uncertainty
     runner = StudyCases(args.controller, scenario=args.scenario, root_seed=args.seed,
                         workers=args.workers, duration_s=args.duration,
-                        uncertainty=uncertainty, dask=args.dask)
+                        uncertainty=uncertainty, dask=args.dask,
+                        limits=load_bench_config().file_limits)
     runner.check(grid)
     console.print(
         f"hil tune: {args.controller.upper()} on {args.scenario}, {len(grid)} band"

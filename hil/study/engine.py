@@ -116,6 +116,17 @@ def make_cases(
             for c in controllers for d in deadbands_lbf for dr in draws]
 
 
+def case_options(case: StudyCase) -> Any:
+    """The :class:`~hil.runner.run.RunOptions` of one case: a fast run of its scenario,
+    controller, band, seed and parameters, judged with its limits."""
+    from hil.runner.run import RunOptions
+
+    return RunOptions(scenario=case.scenario, controller=case.controller,
+                      deadband_lbf=case.deadband_lbf, seed=case.seed,
+                      duration_s=case.duration_s, fast=True,
+                      overrides=dict(case.parameters), bench_limits=dict(case.limits))
+
+
 def execute_case(case: StudyCase, stop: Any = None) -> CaseResult:
     """Run one case (in whatever process this is) and reduce it to a :class:`CaseResult`.
 
@@ -123,14 +134,10 @@ def execute_case(case: StudyCase, stop: Any = None) -> CaseResult:
     error the case's parameters cause (a cylinder below ambient at that depth) is the
     verdict ``error``, never a pass.
     """
-    from hil.runner.run import RunOptions, run_bench
+    from hil.runner.run import run_bench
 
-    options = RunOptions(scenario=case.scenario, controller=case.controller,
-                         deadband_lbf=case.deadband_lbf, seed=case.seed,
-                         duration_s=case.duration_s, fast=True,
-                         overrides=dict(case.parameters), bench_limits=dict(case.limits))
     try:
-        result = run_bench(options, stop=stop)
+        result = run_bench(case_options(case), stop=stop)
     except HilError as error:
         return CaseResult(case, "error", error=str(error))
     values = {m.name: (m.value if math.isfinite(m.value) else None)

@@ -26,12 +26,10 @@ CONTROLLERS = ("ma", "kf")
 
 
 def _record_of(case: Any) -> RunRecord:
-    from hil.runner.run import RunOptions, run_bench
+    from hil.runner.run import run_bench
+    from hil.study.engine import case_options
 
-    return run_bench(RunOptions(
-        scenario=case.scenario, controller=case.controller, deadband_lbf=case.deadband_lbf,
-        seed=case.seed, duration_s=case.duration_s, fast=True,
-        overrides=dict(case.parameters))).loop.record
+    return run_bench(case_options(case)).loop.record
 
 
 def _finite(value: Any) -> float | None:
@@ -51,12 +49,14 @@ class StudyCases:
         uncertainty: the distributions cases draw from (default: the scenario's own
             ``[uncertainty]``, else none: every case nominal).
         dask: a Dask scheduler address or ``local[:N]`` (:func:`hil.study.backends.open_backend`).
+        limits: a bench config's limits (under the scenario's), as ``hil sweep`` and ``hil run``
+            judge by them.
     """
 
     def __init__(self, controller: str, *, scenario: str | Path = "paper-step",
                  root_seed: int = 0, workers: int | None = None,
                  duration_s: float | None = None, uncertainty: Any = None,
-                 dask: str | None = None) -> None:
+                 dask: str | None = None, limits: dict[str, float] | None = None) -> None:
         from hil.scenarios import load_scenario
         from hil.study.uncertainty import Uncertainty
 
@@ -68,6 +68,7 @@ class StudyCases:
         own = getattr(load_scenario(self.scenario), "uncertainty", None) or Uncertainty()
         self.uncertainty = own.merged(uncertainty) if uncertainty else own
         self.dask = dask
+        self.limits = tuple(sorted((limits or {}).items()))
         self._backend: Any = None
 
     def check(self, deadbands: Sequence[float]) -> None:
@@ -114,7 +115,7 @@ class StudyCases:
         for index in indices:
             d = self._draw(index)
             out.append(StudyCase(self.scenario, self.controller, deadband_lbf, d.seed,
-                                 d.parameters, self.duration_s, d.index))
+                                 d.parameters, self.duration_s, d.index, self.limits))
         return out
 
     def _open(self) -> Any:
@@ -138,6 +139,13 @@ class StudyCases:
         results = run_cases(cases, backend=self._open())
         if len(results) < len(cases):  # stopped part-way: a partial batch is no batch
             raise KeyboardInterrupt
+        broken = next((r for r in results if r.verdict == "error"), None)
+        if broken is not None:
+            # A case the bench could not run says nothing of the controller: counted as a
+            # failure it would make "no band qualifies" the controller's.
+            from hil.errors import ConfigError
+
+            raise ConfigError(f"a case could not run ({broken.case.command()}): {broken.error}")
         return [
             CaseOutcome(
                 deadband_lbf, index, r.case.seed, r.verdict, tuple(r.failed),

@@ -143,3 +143,27 @@ def test_the_papers_own_bands_are_the_ones_of_its_table():
     from hil.cli.tune import paper_smallest
 
     assert (paper_smallest("ma"), paper_smallest("kf")) == (5.0, 1.25)
+
+
+def test_tune_judges_by_the_bench_configs_limits(tmp_path, monkeypatch):
+    # hil run and hil sweep judge by them: a tune that did not would call a band stable that
+    # every run of it fails.
+    monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)
+    (tmp_path / "vbs-hil.toml").write_text('[limits]\n"stability.rms_error_lbf" = 0.01\n')
+    proc = hil("tune", "--controller", "kf", "--deadbands", "8", "--duration", "60",
+               "--cases", "10", "--pass-rate", "0.5", "--confidence", "0.5", "--workers", "1",
+               cwd=tmp_path)
+    assert proc.returncode == 1, proc.stdout + proc.stderr  # no band qualifies
+    assert "stability.rms_error_lbf" in proc.stdout
+
+
+def test_cases_the_bench_cannot_run_stop_tune_instead_of_failing_the_band(tmp_path):
+    # A supply below the ambient pressure at 20 m: every case is an error, which said "±8 lbf
+    # fails, no band qualifies" (exit 1) and blamed the controller.
+    study = tmp_path / "bad.toml"
+    study.write_text('[uncertainty]\nsupply_pressure_bar = { uniform = [1.5, 3.0] }\n'
+                     'depth_m = 20.0\n')
+    proc = hil("tune", "--controller", "kf", "--deadbands", "5,8", "--duration", "30",
+               "--cases", "10", "--workers", "1", "--study", study, cwd=tmp_path)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert "could not run" in proc.stderr and "Traceback" not in proc.stderr
