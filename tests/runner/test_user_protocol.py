@@ -192,3 +192,20 @@ def test_hil_check_judges_a_bus_log_of_the_alt_dbc_through_its_mapping(tmp_path)
     # Read as fixtures/vbs.dbc the log holds nothing to judge: an error, never a pass.
     done = subprocess.run(base, capture_output=True, text=True, timeout=120)
     assert done.returncode == 3 and "nothing to judge" in done.stderr
+
+
+def test_an_event_driven_bus_with_no_controller_on_it_does_not_pass(tmp_path):
+    # No reply is owed and no status is mapped: a hold at the vehicle's own force is in band
+    # with no controller at all. The run must say nothing showed a controller on the bus.
+    text = _event_mapping(tmp_path).read_text()
+    path = tmp_path / "event-no-status.toml"
+    path.write_text(text[:text.index("[status]")])
+    hold = tmp_path / "hold.toml"
+    hold.write_text('duration_s = 3.0\ndeadband_lbf = 5.0\n[setpoint]\nkind = "steps"\n'
+                    'steps = [[0.0, 45.0]]\n')
+    channel = f"event-nobody-{id(tmp_path)}"
+    result = run_bench(RunOptions(scenario=hold, controller="external", fast=False,
+                                  bus=f"virtual:{channel}", mapping=path))
+    assert result.verdict.value != "pass"
+    failure = result.check("controller.failures")
+    assert failure.outcome.value == "fail" and "nothing shows a controller" in failure.detail
