@@ -2,7 +2,7 @@
 
 The rows are kept in columns, not as Python objects: one typed numpy array per
 :class:`~hil.trace.TraceRow` field (float64, bool for :data:`BOOL_COLUMNS`), in chunks of
-:data:`CHUNK_ROWS`. A row costs 91 bytes there (about 3.3 MB per simulated hour at 10 Hz) where a
+:data:`CHUNK_ROWS`. A row costs 110 bytes there (about 3.8 MB per simulated hour at 10 Hz) where a
 tuple of boxed floats cost over 500, and no chunk is copied to grow. On the way, the newest rows
 wait as tuples (at most :data:`_BATCH_ROWS`, one ``list.append`` each: the loop's cost per
 sample stays what it was) and then as float blocks, so that no single call converts more than a
