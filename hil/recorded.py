@@ -459,6 +459,14 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         builder.faults = faults_from_report((report or {}).get("faults") or [],
                                             str(report_path))
         duration_s = float(section["duration_s"])
+        closes = section.get("watchdog_close_t_s")
+        if closes is not None:
+            closes = [float(t) for t in closes]
+        gap = section.get("loadcell_gap")
+        if gap is not None:
+            builder.loadcell_gap_max_s = float(gap["max_s"])
+            builder.loadcell_gap_at_s = float(gap["at_s"])
+            builder.loadcell_gaps = [(float(t), float(g)) for t, g in gap["long"]]
     except (KeyError, TypeError, ValueError) as error:
         raise ConfigError(
             f"the 'record' section is not one hil run writes ({type(error).__name__}: "
@@ -490,6 +498,8 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
                              f"{scenario_s:g} s need {expected}: the record is cut short")
             incomplete = True
     record = builder.build(None if incomplete else duration_s)
+    # Absent from a report written before they were kept: unknown, not none.
+    record.watchdog_close_t_s = None if closes is None else np.asarray(closes, dtype=float)
     not_judged = section.get("not_judged") if isinstance(section, dict) else None
     if isinstance(not_judged, dict):
         record.not_judged = {str(k): str(v) for k, v in not_judged.items()}

@@ -76,12 +76,15 @@ _FOLLOW_DEADBAND: dict[str, FollowsDeadband] = {
 BENCH_SELF_CHECK = "timing.bench_schedule_error_p99_us"
 #: ``faults.recovery_s`` is judged by the settling limit unless given one of its own.
 SETTLING, RECOVERY = "stability.max_settling_time_s", "faults.recovery_s"
-#: Every check that judges the bench rather than the controller: its schedule, and replies
-#: missed in windows it was late for (a host stall). Any of them failed: inconclusive.
-BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late"})
+#: Every check that judges the bench rather than the controller: its schedule, replies missed
+#: in windows it was late for, and a gap in its LoadCells a controller's watchdog may have seen
+#: (a host stall, in either clock). Any of them failed: inconclusive.
+BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late",
+                               "timing.loadcell_gap_max_s"})
 #: The controller's failures that already leave the bench's late windows out: they stand even
 #: when some windows were the bench's.
-CONTROLLER_OWN_FAILURES = frozenset({"timing.missed_replies", "controller.failures"})
+CONTROLLER_OWN_FAILURES = frozenset({"timing.missed_replies", "controller.failures",
+                                     "controller.unprompted_watchdog_closes"})
 
 
 class Verdict(StrEnum):

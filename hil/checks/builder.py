@@ -13,16 +13,22 @@ merged (no second copy).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Iterator
 from itertools import chain
 
 import numpy as np
 
 from hil.checks.record import RunRecord
+from hil.protocol.timing import WATCHDOG_S
 from hil.trace import BOOL_COLUMNS, COLUMNS, TraceRow
 
 __all__ = ["BOOL_COLUMNS", "CHUNK_ROWS", "COLUMNS", "RecordBuilder", "RowView", "TraceRow"]
 
+#: Gaps between the bench's LoadCells kept one by one from this long (half the watchdog): in a
+#: healthy run there are none, so the list stays short; :data:`GAP_NOTES_MAX` bounds it.
+GAP_NOTE_S = WATCHDOG_S / 2
+GAP_NOTES_MAX = 1000
 #: Rows per typed chunk (7 minutes at 10 Hz, 4 s at 1 kHz).
 CHUNK_ROWS = 4096
 #: Rows that wait as tuples before they become one float block (about 0.1 ms to convert).
@@ -112,6 +118,27 @@ class RecordBuilder:
         self.final_cylinder_air_kg = initial_cylinder_air_kg
         #: The run's fault windows (hil.faults.FaultWindow).
         self.faults: tuple = ()
+        #: Sample times of the controller's watchdog closes.
+        self.watchdog_closes: list[float] = []
+        #: The bench's LoadCell gaps (wall clock): the longest, at which sample, the long ones.
+        self.loadcell_gap_max_s = math.nan
+        self.loadcell_gap_at_s = math.nan
+        self.loadcell_gaps: list[tuple[float, float]] = []
+        self._last_send: tuple[int, float] | None = None  # (sample index, wall clock)
+
+    def loadcell_sent(self, k: int, t_s: float, wall_s: float) -> None:
+        """Sample ``k``'s LoadCell left the bench at ``wall_s``: if sample ``k - 1``'s did too
+        (a fault's silence is meant), the wall-clock gap between them is one the controller's
+        watchdog saw."""
+        last = self._last_send
+        self._last_send = (k, wall_s)
+        if last is None or last[0] != k - 1:
+            return
+        gap = wall_s - last[1]
+        if not gap <= self.loadcell_gap_max_s:  # NaN before the first gap
+            self.loadcell_gap_max_s, self.loadcell_gap_at_s = gap, t_s
+        if gap >= GAP_NOTE_S and len(self.loadcell_gaps) < GAP_NOTES_MAX:
+            self.loadcell_gaps.append((t_s, gap))
 
     @property
     def samples(self) -> int:
@@ -247,4 +274,8 @@ class RecordBuilder:
             else dict(self.unsolicited_commands),
             controller_failures=list(self.controller_failures),
             faults=tuple(self.faults),
+            watchdog_close_t_s=np.asarray(list(self.watchdog_closes), dtype=float),
+            loadcell_gap_max_s=self.loadcell_gap_max_s,
+            loadcell_gap_at_s=self.loadcell_gap_at_s,
+            loadcell_gaps=tuple(self.loadcell_gaps),
         )

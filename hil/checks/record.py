@@ -6,6 +6,7 @@ check code judges all three.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,6 +79,16 @@ class RunRecord:
     #: check name -> why the controller's protocol does not let it be judged (no echo counter,
     #: no heartbeat: ``hil.protocol.contract``); those checks are reported unjudged.
     not_judged: dict[str, str] = field(default_factory=dict)
+    #: When the controller's watchdog closes took effect (sample times: Mode WATCHDOG, or a
+    #: close re-echoing an answered counter); None: not known (a record kept before them).
+    watchdog_close_t_s: np.ndarray | None = None
+    #: Wall clock: the longest time between two LoadCells the bench sent one after the other
+    #: (a fault's silence excepted), and the sample time of the second; NaN: not measured (a
+    #: bystander's record, a bus log). What the controller's watchdog times, in either clock.
+    loadcell_gap_max_s: float = math.nan
+    loadcell_gap_at_s: float = math.nan
+    #: ``(t_s, gap_s)`` of each such gap of at least :data:`hil.checks.builder.GAP_NOTE_S`.
+    loadcell_gaps: tuple = ()
 
     def __post_init__(self) -> None:
         n = self.t_s.size

@@ -118,10 +118,18 @@ _SPECS: tuple[CheckSpec, ...] = (
               "frame or the next one more than a tenth of a period late: a host stall); not "
               "counted in timing.missed_replies or the dead rule; any makes the run "
               "inconclusive"),
+    CheckSpec("timing.loadcell_gap_max_s", "s", at_most(0.4),
+              "the longest wall-clock time between two LoadCells the bench sent one after the "
+              "other (a fault's silence excepted): what the controller's watchdog (0.5 s) "
+              "times, so a host or bench stall; over the limit the run is inconclusive"),
     CheckSpec("controller.failures", "count", at_most(0),
               "a controller that died (process exit code or signal), stopped answering "
               "(its own misses in a row for 1 s, twice its watchdog, at any rate) or took its "
               "bus down, with when and how"),
+    CheckSpec("controller.unprompted_watchdog_closes", "count", at_most(0),
+              "watchdog closes (Mode WATCHDOG, or a close re-echoing an answered counter) with "
+              "nothing to close for: no fault, no stretch without a valid LoadCell and no gap "
+              "in the bench's LoadCells over timing.loadcell_gap_max_s's limit before it"),
     CheckSpec("stability.max_overshoot_lbf", "lbf", at_most(1.0),
               "how far beyond the band the true force went on the far side after first entering "
               "it", needs_plant=_TRUE_FORCE),

@@ -8,9 +8,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from hil.checks.builder import GAP_NOTE_S
 from hil.checks.measurement import Limit, Measurement
 from hil.checks.record import RunRecord
 from hil.checks.specs import SPECS
+from hil.protocol.timing import WATCHDOG_S
 
 _LATENCY = SPECS["timing.response_latency_p99_ms"]
 _MISSED = SPECS["timing.missed_replies"]
@@ -18,6 +20,7 @@ _MISMATCHES = SPECS["timing.counter_mismatches"]
 _HEARTBEAT = SPECS["timing.heartbeat_period_max_s"]
 _SCHEDULE = SPECS["timing.bench_schedule_error_p99_us"]
 _BENCH_LATE = SPECS["timing.missed_while_bench_late"]
+_GAP = SPECS["timing.loadcell_gap_max_s"]
 
 #: A frame sent later than this fraction of the sample period (a host or bench stall) cut short
 #: the reply window it opens and the one it closes: a reply missed in such a window is the
@@ -104,4 +107,26 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
         f"frame or the next one more than {BENCH_LATE_FRACTION:g} of a period late "
         f"({late_frames} frames late, the worst {worst_late_ms:.3g} ms): the bench's, not the "
         "controller's; the run cannot judge them"))
+    out.append(loadcell_gap(record, lim))
     return out
+
+
+def loadcell_gap(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
+    """``timing.loadcell_gap_max_s``: the longest wall-clock gap between two LoadCells the bench
+    sent one after the other. In a fast run the sample clock is simulated but a controller's
+    watchdog runs on the wall clock, so a host stall between two sends is a silence it may close
+    the valves for, which the schedule check (0 on that clock) cannot see; in real time a
+    single stall hides in a p99. Not measured (a bystander's record, a bus log): not judged."""
+    gap = record.loadcell_gap_max_s
+    if math.isnan(gap):
+        return Measurement.unjudged(
+            _GAP.name, _GAP.unit, lim[_GAP.name],
+            "not measured: the record has no wall-clock send times of the bench's own (a "
+            "bystander's record or a bus log)")
+    long = len(record.loadcell_gaps)
+    return _GAP.judge(
+        gap, lim, at_s=record.loadcell_gap_at_s,
+        detail="wall clock between two LoadCells sent one after the other (a fault's silence "
+        "excepted): a stall of the host or the bench that a controller's watchdog "
+        f"({WATCHDOG_S:g} s) may have taken for a lost sensor"
+        + (f"; {long} gap(s) of {GAP_NOTE_S:g} s or more" if long else ""))

@@ -17,6 +17,7 @@ from typing import Any
 from hil.errors import ConfigError
 from hil.faults.catalogue import FaultKind, catalogue
 from hil.faults.schedule import FaultSchedule, FaultWindow
+from hil.protocol.timing import WATCHDOG_S
 
 _SPEC = re.compile(r"^(?P<kind>[a-z_]+\.[a-z_]+)@(?P<start>[^+:]+)(?:\+(?P<dur>[^:]+))?"
                    r"(?::(?P<params>.*))?$")
@@ -109,6 +110,11 @@ def faults_from_tables(tables: Any, source: str | None = None) -> tuple[FaultWin
     return tuple(windows)
 
 
+#: The longest ``bus.delay`` a fast run plays (half the controller's watchdog): see
+#: :func:`check_fits`.
+FAST_DELAY_MAX_S = WATCHDOG_S / 2
+
+
 def check_fits(schedule: FaultSchedule | Iterable[FaultWindow], duration_s: float,
                *, fast: bool = True) -> None:
     """Refuse a window that begins after the run ends, or a real-time-only kind in a fast run."""
@@ -120,6 +126,17 @@ def check_fits(schedule: FaultSchedule | Iterable[FaultWindow], duration_s: floa
         if fast and catalogue()[window.kind].realtime_only:
             raise ConfigError("can only be played in real time (drop --fast)",
                               source=f"fault {window.spec()}")
+        if fast and window.kind == "bus.delay" and (
+                window.params["delay_ms"] / 1e3 > FAST_DELAY_MAX_S):
+            # --fast holds each LoadCell for the delay in wall clock before it goes: a stream
+            # delayed as a whole on a real bus becomes a silence before every frame, which a
+            # controller's watchdog would close the valves for, frame after frame.
+            raise ConfigError(
+                f"a delay over {FAST_DELAY_MAX_S * 1e3:g} ms cannot be played in --fast, where "
+                "each LoadCell waits out the delay before it goes and the controller's watchdog "
+                f"({WATCHDOG_S:g} s) would take it for a lost sensor every frame; drop --fast "
+                "(real time delays the stream on the wire)", source=f"fault {window.spec()}",
+                field="delay_ms")
 
 
 def faults_from_report(items: Any, source: str | None = None) -> tuple[FaultWindow, ...]:

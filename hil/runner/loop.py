@@ -378,6 +378,7 @@ class ClosedLoop:
                         continue
                     counter = wire_counter
                     run.wire_anchor = (t, sent_wall)
+                builder.loadcell_sent(k, t, sent_wall)
                 pairing.sent(counter, row, sent_s=sent_wall, k=k)
                 if opts.fast:
                     self._await_reply(counter)
@@ -632,7 +633,7 @@ class ClosedLoop:
         if not fast:
             run.reaction_s.append(self._now() - wall)
         # After the plant has the command: the bookkeeping is not part of the reaction time.
-        answered = run.pairing.reply(frame, wall, event=event)
+        answered = run.pairing.reply(frame, wall, event=event, at_s=apply_at)
         if answered is None:
             return None
         self._finish(answered)

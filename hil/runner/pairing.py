@@ -154,6 +154,12 @@ class ReplyPairing:
         """ValveCmds that echoed a counter nobody waited for (not a watchdog close)."""
         return self.builder.counter_mismatches
 
+    def _watchdog_close(self, at_s: float) -> None:
+        # Allowed, and no reply; whether anything called for it is the checks' to say
+        # (controller.unprompted_watchdog_closes), so its time is kept.
+        self.watchdog_closes += 1
+        self.builder.watchdog_closes.append(at_s)
+
     def sent(self, counter: int, row: TraceRow, *, sent_s: float, k: int = 0) -> None:
         """The LoadCell frame with ``counter`` left (or was seen) at ``sent_s`` for sample ``k``;
         ``row`` is its sample as it reads if no reply comes (its ``schedule_error_s`` says how
@@ -167,10 +173,13 @@ class ReplyPairing:
         self.pending[counter] = (k, sent_s, row)
 
     def reply(
-        self, frame: ValveCmd, received_s: float, *, event: int | None = None
+        self, frame: ValveCmd, received_s: float, *, event: int | None = None,
+        at_s: float | None = None,
     ) -> TraceRow | None:
         """Judge one ValveCmd, received at ``received_s`` (the clock of :meth:`sent`); ``event``
-        is the index of the valve event it made in the builder, if it changed the valves.
+        is the index of the valve event it made in the builder, if it changed the valves;
+        ``at_s`` the run time it took effect (``received_s`` if not given), which a watchdog
+        close is recorded at.
 
         Returns the row of the frame it answers, with the reply's estimate, valves and latency
         filled in (that frame no longer pending), or None if it answers nothing: a late reply, a
@@ -183,7 +192,7 @@ class ReplyPairing:
             if frame.fill or frame.vent:
                 self._unsolicited(WATCHDOG_VALVE_OPEN, event)
             else:
-                self.watchdog_closes += 1
+                self._watchdog_close(received_s if at_s is None else at_s)
             return None
         if self.contract == "event":
             return None  # no reply contract: a command answers nothing and breaks nothing
@@ -197,7 +206,7 @@ class ReplyPairing:
                 counter in self._answered):
             # A mapping without a mode signal cannot say WATCHDOG: a command closing both
             # valves and echoing a counter already answered is taken as the watchdog close.
-            self.watchdog_closes += 1
+            self._watchdog_close(received_s if at_s is None else at_s)
             return None
         if pending is None:
             if counter in self._expired:

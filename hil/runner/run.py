@@ -362,6 +362,14 @@ def _remove_setup_files(recorder: Recorder, created: list[Path]) -> None:
             folder.rmdir()
 
 
+def _loadcell_gap(record) -> dict[str, Any] | None:
+    """``timing.loadcell_gap_max_s``'s figures for report.json (None: not measured)."""
+    if math.isnan(record.loadcell_gap_max_s):
+        return None
+    return {"max_s": record.loadcell_gap_max_s, "at_s": record.loadcell_gap_at_s,
+            "long": [[t, gap] for t, gap in record.loadcell_gaps]}
+
+
 def _protocol(options: RunOptions) -> dict[str, Any]:
     """What the bus spoke: the DBC, the mapping and its reply contract."""
     codec = load_codec(options.dbc, options.mapping)
@@ -472,6 +480,9 @@ def build_report(
             "unsolicited_valve_events": [int(i) for i in
                                          np.flatnonzero(record.valve_unsolicited)],
             "limits": limits,
+            "watchdog_close_t_s": [float(t) for t in record.watchdog_close_t_s],
+            # Wall clock, so the one part of a fast run's record that differs run to run.
+            "loadcell_gap": _loadcell_gap(record),
             # Only where the protocol leaves checks unjudged (no echo, no heartbeat).
             **({"not_judged": dict(record.not_judged)} if record.not_judged else {}),
         },

@@ -125,8 +125,9 @@ def test_hil_watch_shows_a_bus_someone_else_drives(tmux, netns, tmp_path):
     final = tmux.screen(history=200)
     assert re.search(r"EXIT=[012]\b", final), final
     # 10 need the plant (stability, gas, plant, faults.*); one needs a fault to judge, one a
-    # stretch without LoadCells (the fail-safe).
-    assert "not judged (12)" in final, final
+    # stretch without LoadCells (the fail-safe), one the bench's own send times (its LoadCell
+    # gaps, timing.loadcell_gap_max_s).
+    assert "not judged (13)" in final, final
     assert "Traceback" not in final
     # What was watched was recorded, and judges the same from the file.
     assert watched.stat().st_size > 0

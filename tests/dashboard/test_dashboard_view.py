@@ -32,7 +32,7 @@ def test_the_dashboard_shows_what_the_run_judges_and_leaves_the_run_alone(tmp_pa
     # wall-clock reply latency, which no two runs share).
     def figures(result):
         return [(m.name, m.value, m.outcome) for m in result.measurements
-                if m.name != "timing.response_latency_p99_ms"]
+                if m.name not in ("timing.response_latency_p99_ms", "timing.loadcell_gap_max_s")]
 
     assert figures(watched) == figures(alone)
     assert view.frames >= 2

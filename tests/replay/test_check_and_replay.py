@@ -92,10 +92,10 @@ def test_hil_check_of_a_bus_log_judges_what_the_bus_can_tell(tmp_path, capsys):
     code = main(["check", str(out / "bus.blf")])
     printed = capsys.readouterr().out
     assert code == 1  # the valves chatter: that much the bus shows
-    # 10 need the plant, 1 needs a fault, 1 a stretch without LoadCells (the fail-safe); a
-    # fast run's log also leaves the reply latency unjudged (its replies are stamped at the
-    # modelled latency, issue 10).
-    assert "not judged (13)" in printed and "needs the true plant force" in printed
+    # 10 need the plant, 1 needs a fault, 1 a stretch without LoadCells (the fail-safe), 1 the
+    # bench's own send times (timing.loadcell_gap_max_s); a fast run's log also leaves the
+    # reply latency unjudged (its replies are stamped at the modelled latency, issue 10).
+    assert "not judged (14)" in printed and "needs the true plant force" in printed
     assert "modelled latency" in printed
     assert "verdict: fail (of the checks that could be judged)" in printed
 

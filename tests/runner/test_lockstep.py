@@ -18,6 +18,7 @@ from firmware_stub.controllers import make_estimator
 from firmware_stub.node import ControllerLogic
 from hil.bus import hears_own_frames
 from hil.bus.lockstep import LockstepBus
+from hil.checks import Outcome
 from hil.errors import ConfigError
 from hil.protocol import ControllerStatus, LoadCell, Setpoint, SetpointMode, ValveCmd, load_codec
 from hil.protocol.frames import ValveMode
@@ -25,7 +26,7 @@ from hil.runner.run import RunOptions, run_bench
 
 CODEC = load_codec()
 #: The checks that are wall-clock figures (the reply latency) and so differ between any two runs.
-WALL_CLOCK_CHECKS = {"timing.response_latency_p99_ms"}
+WALL_CLOCK_CHECKS = {"timing.response_latency_p99_ms", "timing.loadcell_gap_max_s"}
 
 CASES = [
     pytest.param("paper-step", "kf", 1.25, 0, None, id="paper-kf-1.25-s0"),
@@ -65,12 +66,20 @@ def _checks(report):
 
 #: Runs of a case, at most: the stub's heartbeat and watchdog run on the wall clock on both
 #: links (as on a real bus), so a host that stalls a run for over 0.5 s (a shared CI machine
-#: does) makes that one run trip the watchdog. A real difference of the links is the same in
-#: every run of the same seed; a stall is not.
+#: does) makes that one run trip the watchdog. Such a run says so (a watchdog close, a
+#: LoadCell gap over its limit) and only then is tried again; any other difference fails at
+#: once, since a real difference of the links is the same in every run of the same seed.
 ATTEMPTS = 3
 
 
-def _differences(tmp_path, scenario, controller, deadband, seed, duration) -> list[str]:
+def _stalled(result) -> bool:
+    """The host stalled the run: the stub's watchdog closed, or a LoadCell gap failed."""
+    gap = result.check("timing.loadcell_gap_max_s")
+    return result.loop.watchdog_closes > 0 or gap.outcome is Outcome.FAIL
+
+
+def _differences(tmp_path, scenario, controller, deadband, seed, duration):
+    """What differs between the two links' runs of one case, and whether a stall explains it."""
     runs = {}
     for link in ("thread", "lockstep"):
         runs[link] = run_bench(RunOptions(
@@ -96,14 +105,15 @@ def _differences(tmp_path, scenario, controller, deadband, seed, duration) -> li
           "opened": None}),
         ("checks", _checks(thread.report), _checks(lockstep.report)),
         ("report.json checks", _checks(on_disk["thread"]), _checks(on_disk["lockstep"])),
-        ("report.json record", on_disk["thread"]["record"], on_disk["lockstep"]["record"]),
+        ("report.json record", {**on_disk["thread"]["record"], "loadcell_gap": "wall"},
+         {**on_disk["lockstep"]["record"], "loadcell_gap": "wall"}),
         ("trace.csv", _trace(tmp_path / "thread" / "trace.csv"),
          _trace(tmp_path / "lockstep" / "trace.csv")),
         ("bus log frames", frames["thread"], frames["lockstep"]),
     ):
         if a != b:
             differ.append(what)
-    return differ
+    return differ, _stalled(thread) or _stalled(lockstep)
 
 
 @pytest.mark.parametrize(("scenario", "controller", "deadband", "seed", "duration"), CASES)
@@ -111,10 +121,12 @@ def test_lockstep_gives_the_threaded_runs_trace_checks_and_bus_log(
         tmp_path, scenario, controller, deadband, seed, duration):
     tried = []
     for attempt in range(ATTEMPTS):
-        differ = _differences(tmp_path / str(attempt), scenario, controller, deadband, seed,
-                              duration)
+        differ, stalled = _differences(tmp_path / str(attempt), scenario, controller,
+                                       deadband, seed, duration)
         if not differ:
             return
+        if not stalled:
+            pytest.fail(f"lock-step and thread runs differ with no stall of the host: {differ}")
         tried.append(differ)
     pytest.fail(f"lock-step and thread runs differ in {ATTEMPTS} of {ATTEMPTS} attempts: "
                 f"{tried}")
