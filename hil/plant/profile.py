@@ -141,8 +141,12 @@ class PlantProfile:
                 )
 
 
-def load_plant_profile(name_or_path: str | Path = "paper") -> PlantProfile:
-    """Load a plant profile by name (``fixtures/plants/NAME.toml``) or by path."""
+def plant_profile_path(name_or_path: str | Path = "paper") -> Path:
+    """The file a plant profile name (``fixtures/plants/NAME.toml``) or path stands for.
+
+    Raises:
+        ConfigError: for a name that is no shipped profile.
+    """
     path = Path(name_or_path)
     if path.suffix != ".toml" and not path.exists():
         candidate = fixtures_dir() / "plants" / f"{name_or_path}.toml"
@@ -153,6 +157,12 @@ def load_plant_profile(name_or_path: str | Path = "paper") -> PlantProfile:
                 "or a path to a .toml file"
             )
         path = candidate
+    return path
+
+
+def load_plant_profile(name_or_path: str | Path = "paper") -> PlantProfile:
+    """Load a plant profile by name (``fixtures/plants/NAME.toml``) or by path."""
+    path = plant_profile_path(name_or_path)
     table = load_toml(path, "a plant profile (.toml)")
     table.setdefault("name", path.stem)
     return from_table(PlantProfile, table, source=str(path))

@@ -32,9 +32,12 @@ def study_identity(scenario: str, duration_s: float | None, root_seed: int,
                    uncertainty: Uncertainty,
                    limits: Mapping[str, float] | None = None) -> dict[str, Any]:
     """What decides every case's draw and result: a results table's header (limits only when
-    a bench config sets some: a table judged by other limits is another study)."""
+    a bench config sets some: a table judged by other limits is another study). The files
+    behind the names count by content (:func:`hil.study.identity.study_inputs`)."""
+    from hil.study.identity import study_inputs
+
     identity = {"scenario": str(scenario), "duration_s": duration_s, "root_seed": root_seed,
-                "uncertainty": uncertainty.to_dict()}
+                "uncertainty": uncertainty.to_dict(), **study_inputs(scenario)}
     if limits:
         identity["limits"] = dict(sorted(limits.items()))
     return identity

@@ -105,11 +105,11 @@ def known_scenarios() -> list[str]:
     return sorted(p.stem for p in scenarios_dir().glob("*.toml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a scenario by name (``fixtures/scenarios/NAME.toml``) or by path.
+def scenario_path(name_or_path: str | Path) -> Path:
+    """The file a scenario name (``fixtures/scenarios/NAME.toml``) or path stands for.
 
     Raises:
-        ConfigError: naming the file and field for anything that is not a valid scenario.
+        ConfigError: for a name that is no shipped scenario.
     """
     path = Path(name_or_path)
     if path.suffix != ".toml" and not path.exists():
@@ -120,6 +120,16 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                 f"{', '.join(known_scenarios())}, or a path to a .toml file"
             )
         path = candidate
+    return path
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario by name (``fixtures/scenarios/NAME.toml``) or by path.
+
+    Raises:
+        ConfigError: naming the file and field for anything that is not a valid scenario.
+    """
+    path = scenario_path(name_or_path)
     table = load_toml(path, "a scenario (.toml)")
     table.setdefault("name", path.stem)
     limits = table.pop("limits", {})

@@ -2,10 +2,12 @@
 study keeps every case that finished, and ``--resume`` runs only the rest.
 
 The first line is a header naming the study it belongs to (scenario, duration, root seed,
-uncertainty: whatever decides a case's draw and result); every other line is one case's row
-(:func:`result_row`), appended and flushed to the disk as the case finishes. Resuming refuses
-a table of another study, and drops a last line cut short by a kill. The number of draws,
-controllers and deadbands may grow on resume: the rows already there are kept and reused.
+uncertainty, limits, and the SHA-256 of the scenario file, plant profile, DBC and mapping with
+the code's version: whatever decides a case's draw and result, :mod:`hil.study.identity`);
+every other line is one case's row (:func:`result_row`), appended and flushed to the disk as
+the case finishes. Resuming refuses a table of another study, and drops a last line cut short
+by a kill. The number of draws, controllers and deadbands may grow on resume: the rows already
+there are kept and reused.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any
 
 from hil.errors import ConfigError
 from hil.study.engine import CaseResult, StudyCase
+from hil.study.identity import difference
 
 TABLE_SCHEMA = "vbs-hil/study-table/1"
 
@@ -99,13 +102,11 @@ class ResultsTable:
         if not isinstance(header, dict) or header.get("schema") != TABLE_SCHEMA:
             raise ConfigError(f"line 1: expected a header with schema {TABLE_SCHEMA!r}",
                               source=source)
-        theirs = header.get("study") or {}
-        for key in sorted(set(theirs) | set(self.study)):
-            if theirs.get(key) != self.study.get(key):
-                raise ConfigError(
-                    f"was written by another study ({key}: {theirs.get(key)!r} there, "
-                    f"{self.study.get(key)!r} now); resume it with the same settings or name "
-                    "a new table", source=source, field="--resume")
+        changed = difference(header.get("study") or {}, self.study)
+        if changed is not None:
+            raise ConfigError(
+                f"was written by another study ({changed}); resume it with the same settings "
+                "and files, or name a new table", source=source, field="--resume")
         for number, line in enumerate(lines[1:], start=2):
             if not line.strip():
                 continue
