@@ -4,7 +4,9 @@ The ``long-mission`` scenario in real time against the KF stub (on a thread, the
 virtual bus, unless ``--bus`` names another), writing its files as a user's run does
 (trace.csv, bus.blf, report.json into a temporary folder, removed afterwards unless ``--out``).
 A thread samples this process's RSS every ``--every`` seconds. Passes (exit 0) when RSS grew by
-at most ``--max-growth-mb`` from the first sample to the last and no reply was missed.
+at most ``--max-growth-mb`` from the first sample to the last, no reply was missed, and the run's
+own verdict is ``pass``: a soak whose run failed or could not judge its checks is no soak that
+held (:func:`soak_failures`).
 
 Usage: ``.venv/bin/python bench/soak.py [--duration 3600] [--every 60]``; ``make soak
 SOAK_S=300`` for five minutes. Not part of ``make bench`` (it takes its duration in real time).
@@ -26,6 +28,20 @@ sys.path.insert(0, str(HERE))
 
 from bench_memory import rss_mb  # noqa: E402
 from machine import describe  # noqa: E402
+
+
+def soak_failures(verdict: str, failed: list[str], growth_mb: float, max_growth_mb: float,
+                  missed: float, late: float) -> list[str]:
+    """Why a soak did not pass, one reason each (empty: it passed)."""
+    reasons = []
+    if verdict != "pass":
+        reasons.append(f"verdict {verdict}" + (f" ({', '.join(failed)} failed)" if failed
+                                               else ""))
+    if not growth_mb <= max_growth_mb:
+        reasons.append(f"RSS grew {growth_mb:+.2f} MB (limit {max_growth_mb:g})")
+    if missed != 0 or late != 0:
+        reasons.append(f"{missed:g} missed replies (+{late:g} while the bench was late)")
+    return reasons
 
 
 def main() -> int:
@@ -73,15 +89,16 @@ def main() -> int:
     missed = result.check("timing.missed_replies").value
     late = result.check("timing.missed_while_bench_late").value
     sched = result.check("timing.bench_schedule_error_p99_us").value
-    ok = growth <= args.max_growth_mb and missed == 0 and late == 0
+    failures = soak_failures(result.verdict.value, [m.name for m in result.failures()], growth,
+                             args.max_growth_mb, missed, late)
     after_s = samples[1][0] if len(samples) > 2 else 0.0
     print(f"RSS {first:.2f} MB at start, {base:.2f} MB after {after_s:.0f} s, {last:.2f} MB "
           f"at the end: growth {growth:+.2f} MB (limit {args.max_growth_mb:g}); "
           f"missed replies {missed:g} (+{late:g} while the bench was late); bench lateness p99 "
           f"{sched:.1f} us; samples {result.loop.record.samples}; verdict "
           f"{result.verdict.value}; pid {os.getpid()}")
-    print("soak:", "PASS" if ok else "FAIL")
-    return 0 if ok else 1
+    print("soak:", "FAIL: " + "; ".join(failures) if failures else "PASS")
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":
