@@ -6,8 +6,10 @@ run twice the run itself (matplotlib's import and rendering), and the verdict, `
 ``trace.csv`` and the bus log are complete without them. That process judges the folder from its
 files, as ``hil report DIR`` does, and puts ``report.html`` in place only if ``report.json`` is
 still the one it was started for (``DIGEST``, its SHA-256): a later run into the same folder must
-never be shown the page of an earlier one. The page appears whole or not at all (written beside
-it, then renamed).
+never be shown the page of an earlier one. The page appears whole or not at all: each drawer
+writes a scratch file of its own (:func:`scratch_path`: two fast runs one after the other into
+one folder start two drawers, which must never delete or rename each other's page) and renames
+it over ``report.html`` holding the folder's lock, checking ``report.json`` before and after.
 """
 
 from __future__ import annotations
@@ -15,15 +17,47 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import secrets
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from hil.runner.recorder import HTML_NAME
 
-#: What the drawing process writes before the page is known to be this run's.
-DRAWING_NAME = ".report.html.drawing"
+#: The start of a drawer's scratch file's name (the page before it is known to be this run's).
+DRAWING_PREFIX = ".report.html."
+
+
+def scratch_path(out_dir: Path) -> Path:
+    """A scratch file for one drawer's page, unique to it (process and a random token)."""
+    return out_dir / f"{DRAWING_PREFIX}{os.getpid()}-{secrets.token_hex(4)}.drawing"
+
+
+@contextlib.contextmanager
+def _folder_lock(out_dir: Path) -> Iterator[None]:
+    """The folder's own descriptor locked (``flock``): one drawer at a time checks the report
+    and puts its page in place. The kernel drops it if a drawer dies; no lock file is left."""
+    from filelock import lock_descriptor, unlock_descriptor
+
+    try:
+        fd = os.open(out_dir, os.O_RDONLY)
+    except OSError:  # a system whose folders cannot be opened (Windows): unlocked
+        yield
+        return
+    try:
+        locked = False
+        with contextlib.suppress(OSError):
+            locked = lock_descriptor(fd)
+        try:
+            yield
+        finally:
+            if locked:
+                with contextlib.suppress(OSError):
+                    unlock_descriptor(fd)
+    finally:
+        os.close(fd)
 
 
 def report_digest(out_dir: Path) -> str | None:
@@ -92,14 +126,23 @@ def draw(out_dir: Path, digest: str) -> bool:
     is still the one of ``digest``; True if it did."""
     from hil.report.html import judge_and_write_run_report
 
-    drawing = out_dir / DRAWING_NAME
+    drawing = scratch_path(out_dir)
+    page = out_dir / HTML_NAME
     try:
         if report_digest(out_dir) != digest:
             return False
         judge_and_write_run_report(out_dir, drawing)
-        if report_digest(out_dir) != digest:  # another run started here meanwhile
-            return False
-        drawing.replace(out_dir / HTML_NAME)
+        with _folder_lock(out_dir):
+            if report_digest(out_dir) != digest:  # another run started here meanwhile
+                return False
+            mine = drawing.stat()
+            drawing.replace(page)  # atomic: the old page or this one, never half of one
+            if report_digest(out_dir) != digest:  # a run started here as it was renamed
+                with contextlib.suppress(OSError):
+                    now = page.stat()
+                    if (now.st_dev, now.st_ino) == (mine.st_dev, mine.st_ino):
+                        page.unlink()
+                return False
         return True
     finally:
         for leftover in (drawing, drawing.with_name(drawing.name + ".tmp")):

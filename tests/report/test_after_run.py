@@ -9,7 +9,7 @@ import pytest
 
 from hil.cli import main
 from hil.report import have_matplotlib
-from hil.report.after_run import DRAWING_NAME, draw, report_digest
+from hil.report.after_run import DRAWING_PREFIX, draw, report_digest
 from hil.runner.run import RunOptions, run_bench
 
 pytestmark = pytest.mark.skipif(not have_matplotlib(), reason="reports need matplotlib")
@@ -28,7 +28,7 @@ def test_the_page_is_put_in_place_for_the_report_it_was_started_for(run_folder):
     page = (run_folder / "report.html").read_text(encoding="utf-8")
     verdict = json.loads((run_folder / "report.json").read_text())["verdict"]
     assert f'class="verdict {verdict}"' in page
-    assert not (run_folder / DRAWING_NAME).exists()
+    assert not [p for p in run_folder.iterdir() if p.name.startswith(DRAWING_PREFIX)]
 
 
 def test_a_folder_whose_report_changed_meanwhile_gets_no_page(run_folder):
@@ -39,7 +39,7 @@ def test_a_folder_whose_report_changed_meanwhile_gets_no_page(run_folder):
     (run_folder / "report.json").write_text(json.dumps(report))
     assert not draw(run_folder, digest)
     assert not (run_folder / "report.html").exists()
-    assert not (run_folder / DRAWING_NAME).exists()
+    assert not [p for p in run_folder.iterdir() if p.name.startswith(DRAWING_PREFIX)]
 
 
 def test_a_fast_hil_run_returns_before_its_page_which_comes_after(tmp_path, capsys):
