@@ -10,11 +10,13 @@ error, 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import signal
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -156,18 +158,16 @@ def _run(args: argparse.Namespace) -> int:
 
     backend = open_backend(args.dask, args.workers) if args.dask or args.workers else None
     # SIGTERM and SIGHUP stop a study as Ctrl-C does: what finished is kept and written.
-    received: list[int] = []
-    previous = _stop_on_signals(received)
     try:
-        sweep = run_sweep(args.controller, args.deadband, args.seeds, scenario=args.scenario,
-                          duration_s=args.duration, workers=args.workers,
-                          root_seed=args.root_seed, uncertainty=args.uncertainty,
-                          backend=backend, table=str(args.table) if args.table else None,
-                          resume=args.resume, on_start=on_start, on_result=on_result,
-                          limits=limits or None)
+        with interrupt_on_signals() as received:
+            sweep = run_sweep(args.controller, args.deadband, args.seeds,
+                              scenario=args.scenario, duration_s=args.duration,
+                              workers=args.workers, root_seed=args.root_seed,
+                              uncertainty=args.uncertainty, backend=backend,
+                              table=str(args.table) if args.table else None,
+                              resume=args.resume, on_start=on_start, on_result=on_result,
+                              limits=limits or None)
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
         if progress:
             progress[0].__exit__(None, None, None)
         if backend is not None:
@@ -220,18 +220,29 @@ def _resolve(args: argparse.Namespace) -> None:
         args.resume = False
 
 
-def _stop_on_signals(received: list[int]) -> dict:
-    """Make SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread (the study's Ctrl-C
-    path); returns the handlers to restore."""
+@contextlib.contextmanager
+def interrupt_on_signals() -> Iterator[list[int]]:
+    """While inside, SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread, once: a
+    study's Ctrl-C path (queued cases cancelled, running ones stopped, what finished kept).
+    Yields the list the signal's number is put in (exit with ``128 + received[0]``); the old
+    handlers are back on leaving. ``hil sweep`` and ``hil tune`` both stop this way."""
+    received: list[int] = []
+
     def handler(signum: int, _frame: object) -> None:
         if not received:
             received.append(signum)
             raise KeyboardInterrupt
 
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {sig: signal.signal(sig, handler)
-            for sig in (getattr(signal, n, None) for n in ("SIGTERM", "SIGHUP")) if sig}
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, handler)
+                    for sig in (getattr(signal, n, None) for n in ("SIGTERM", "SIGHUP"))
+                    if sig}
+    try:
+        yield received
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _json_safe(value: Any) -> Any:

@@ -1,14 +1,16 @@
 """``hil tune``: the smallest deadband whose pass rate holds a target with a given confidence.
 
 Exit codes: 0 an answer was found, 1 no band in the range qualifies, 2 the search could not
-tell (budget spent, or the widest band undecided), 3 bad options, 130 Ctrl-C (after printing
-and writing ``--json`` for what finished).
+tell (budget spent, or the widest band undecided), 3 bad options, 130 Ctrl-C, 143 SIGTERM, 129
+SIGHUP (after stopping the workers, printing and writing ``--json`` for what finished).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,7 @@ from hil.cli.argtypes import (
     duration_s,
     seed,
 )
+from hil.cli.sweep import interrupt_on_signals
 from hil.errors import ConfigError
 
 #: Defaults: the paper's plant and scenario over the paper's range of bands. The budget at the
@@ -225,7 +228,9 @@ def _run(args: argparse.Namespace) -> int:
         console.print(f"  ±{point.deadband_lbf:g} lbf: {point.passed}/{point.cases} passed, "
                       f"{state} ({used} cases, {time.perf_counter() - start:.0f} s)")
 
-    with runner:
+    # SIGTERM (a CI runner's stop) and SIGHUP stop the search as Ctrl-C does, as in hil sweep:
+    # the running batch is dropped, the workers stop, what finished is printed and written.
+    with interrupt_on_signals() as received, runner:
         result = search(runner, grid, settings, on_batch=progress)
         wall = time.perf_counter() - start
         paper = paper_smallest(args.controller) if _is_paper_run(args) else None
@@ -254,16 +259,28 @@ def _run(args: argparse.Namespace) -> int:
                 console.print(line)
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+            # Whole or not at all: a signal while it is written leaves no half file.
+            scratch = args.json.with_name(f".{args.json.name}.{os.getpid()}.tmp")
+            scratch.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+            scratch.replace(args.json)
             console.print(f"written: {args.json}")
         if args.html and result.interrupted:
             console.print(f"{args.html} not written: interrupted (the report runs cases again)")
         elif args.html:
             from hil.report.tune import write_tune_report
 
-            console.print(f"report: {write_tune_report(summary, args.html, runner=runner)}")
+            try:
+                console.print(f"report: {write_tune_report(summary, args.html, runner=runner)}")
+            except KeyboardInterrupt:
+                console.print(f"{args.html} not written: interrupted")
+                result.interrupted = True
     if result.interrupted:
-        return EXIT_ABORTED
+        by = signal.Signals(received[0]).name if received else "Ctrl-C"
+        kept = f"; kept in {args.json}" if args.json else ""
+        Console(stderr=True).print(
+            f"hil tune: interrupted by {by}: {result.cases_used} cases finished, workers "
+            f"stopped{kept}", highlight=False)
+        return 128 + received[0] if received else EXIT_ABORTED
     if answer is not None:
         return 0
     return 1 if result.decided else 2
