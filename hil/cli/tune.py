@@ -81,18 +81,20 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
     parser = subparsers.add_parser(
         "tune", help="the smallest deadband that holds a pass rate, with confidence")
-    parser.add_argument("--controller", required=True, choices=("ma", "kf"),
-                        help="the stub controller to tune")
-    parser.add_argument("--deadbands", type=deadband_range, default=DEFAULT_DEADBANDS,
+    parser.add_argument("--controller", choices=("ma", "kf"), default=None,
+                        help="the stub controller to tune (required, unless a --study file "
+                        "lists one)")
+    parser.add_argument("--deadbands", type=deadband_range, default=None,
                         metavar="LO..HI|A,B,..",
                         help=f"bands to search, lbf: a range (log-spaced, see --per-octave) or "
                         f"a list, each {MIN_DEADBAND_LBF:g} to {MAX_DEADBAND_LBF:g} "
-                        f"(default {DEFAULT_DEADBANDS})")
+                        f"(default {DEFAULT_DEADBANDS}, or a --study file's deadbands_lbf)")
     parser.add_argument("--per-octave", type=bounded_int(1, 64), default=4, metavar="N",
                         help="grid points per doubling of the band in a range (default 4)")
-    parser.add_argument("--cases", type=bounded_int(1, 100_000), default=DEFAULT_CASES,
+    parser.add_argument("--cases", type=bounded_int(1, 100_000), default=None,
                         metavar="N",
-                        help=f"most cases at one deadband (default {DEFAULT_CASES})")
+                        help=f"most cases at one deadband (default {DEFAULT_CASES}, or a "
+                        "--study file's cases)")
     parser.add_argument("--budget", type=bounded_int(1, 10_000_000), default=DEFAULT_BUDGET,
                         metavar="N",
                         help=f"most cases in all (default {DEFAULT_BUDGET})")
@@ -104,18 +106,23 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         help="one-sided confidence that it holds it (default 0.95)")
     parser.add_argument("--method", choices=METHODS, default=METHODS[0],
                         help="binomial bound (default clopper-pearson, exact)")
-    parser.add_argument("--seed", type=seed, default=0, metavar="N",
+    parser.add_argument("--seed", type=seed, default=None, metavar="N",
                         help="root seed; case i is draw i of SeedSequence(N): its noise seed "
-                        "and its parameters, the same as hil sweep's (default 0)")
-    parser.add_argument("--scenario", default="paper-step",
-                        help="a scenario name or TOML file (default paper-step)")
+                        "and its parameters, the same as hil sweep's (default 0, or a "
+                        "--study file's root_seed)")
+    parser.add_argument("--scenario", default=None,
+                        help="a scenario name or TOML file (default paper-step, or a --study "
+                        "file's)")
     parser.add_argument("--duration", type=duration_s, metavar="S",
-                        help="cut every run to S seconds of the scenario")
+                        help="cut every run to S seconds of the scenario (default: whole, or "
+                        "a --study file's duration_s)")
     parser.add_argument("--workers", type=bounded_int(1, 256), metavar="N",
                         help="worker processes, 1 to 256 (default: one per core)")
     parser.add_argument("--study", type=Path, metavar="FILE",
-                        help="draw every case from this study file's [uncertainty] "
-                        "distributions, over the scenario's own (docs/studies.md)")
+                        help="a study file (docs/studies.md): its scenario, controller, "
+                        "deadbands, cases, root seed, duration and [uncertainty] "
+                        "distributions (over the scenario's own); options given here win "
+                        "over it")
     parser.add_argument("--dask", metavar="ADDRESS",
                         help="run on Dask: a scheduler tcp://HOST:PORT, or local[:N] for a "
                         "LocalCluster of N workers (needs the 'cluster' extra)")
@@ -180,8 +187,53 @@ def paper_smallest(controller: str) -> float | None:
     return min(held, default=None)
 
 
-def _is_paper_run(args: argparse.Namespace) -> bool:
-    return args.scenario == "paper-step" and args.duration is None
+def _is_paper_run(args: argparse.Namespace, uncertainty: Any = None) -> bool:
+    # The paper's bands are its nominal plant's: under uncertainty they are no comparison.
+    return args.scenario == "paper-step" and args.duration is None and not uncertainty
+
+
+def resolve_study(args: argparse.Namespace) -> Any:
+    """Fill what the command line left out from ``--study`` (then the defaults), as
+    ``hil sweep`` does, and return the study's uncertainty (None without a file).
+
+    Every key of a study file applies to a tune: ``controllers`` must then name the one
+    controller to tune (unless ``--controller`` does), ``deadbands_lbf`` are the bands
+    searched, ``cases`` the most cases at one band (a sweep's draws per band: the same
+    cases).
+
+    Raises:
+        ConfigError: naming the file and key a tune cannot take, or the missing option.
+    """
+    from hil.study.definition import StudyFile, load_study
+
+    study = load_study(args.study) if args.study else StudyFile()
+    source = str(args.study) if args.study else None
+    if args.controller is None:
+        if study.controllers is None:
+            raise ConfigError("required: the stub controller to tune, ma or kf",
+                              field="--controller")
+        if len(study.controllers) != 1:
+            raise ConfigError(f"got {study.controllers}; hil tune tunes one controller: name "
+                              "it with --controller or list only it", source=source,
+                              field="controllers")
+        args.controller = study.controllers[0]
+    if args.deadbands is None and study.deadbands_lbf is not None:
+        for i, band in enumerate(study.deadbands_lbf):
+            if not MIN_DEADBAND_LBF <= band <= MAX_DEADBAND_LBF:
+                raise ConfigError(
+                    f"got {band!r}; expected {MIN_DEADBAND_LBF:g} to {MAX_DEADBAND_LBF:g} lbf "
+                    "(the DBC's Deadband_lbf range and resolution)", source=source,
+                    field=f"deadbands_lbf[{i}]")
+        args.deadbands = ("list", sorted(set(study.deadbands_lbf)))
+    for name, key, default in (("deadbands", None, deadband_range(DEFAULT_DEADBANDS)),
+                               ("cases", "cases", DEFAULT_CASES),
+                               ("seed", "root_seed", 0),
+                               ("scenario", "scenario", "paper-step"),
+                               ("duration", "duration_s", None)):
+        if getattr(args, name) is None:
+            value = getattr(study, key) if key else None
+            setattr(args, name, value if value is not None else default)
+    return study.uncertainty if args.study else None
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -198,6 +250,7 @@ def _run(args: argparse.Namespace) -> int:
         if not have_matplotlib():
             raise ConfigError("the HTML report needs matplotlib: pip install 'vbs-hil[plot]'",
                               field="--html")
+    uncertainty = resolve_study(args)
     grid = grid_of(args.deadbands, args.per_octave)
     settings = Settings(pass_rate=args.pass_rate, confidence=args.confidence,
                         max_cases_per_deadband=args.cases, budget=args.budget,
@@ -205,11 +258,6 @@ def _run(args: argparse.Namespace) -> int:
     console = Console(highlight=False)
     if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
         console = Console(width=120, highlight=False)
-    uncertainty = None
-    if args.study:
-        from hil.study.definition import load_study
-
-        uncertainty = load_study(args.study).uncertainty
     runner = StudyCases(args.controller, scenario=args.scenario, root_seed=args.seed,
                         workers=args.workers, duration_s=args.duration,
                         uncertainty=uncertainty, dask=args.dask,
@@ -233,9 +281,12 @@ def _run(args: argparse.Namespace) -> int:
     with interrupt_on_signals() as received, runner:
         result = search(runner, grid, settings, on_batch=progress)
         wall = time.perf_counter() - start
-        paper = paper_smallest(args.controller) if _is_paper_run(args) else None
+        paper = paper_smallest(args.controller) \
+            if _is_paper_run(args, runner.uncertainty) else None
         summary = {"controller": args.controller, "scenario": args.scenario,
                    "root_seed": args.seed, "duration_s": args.duration,
+                   "study": str(args.study) if args.study else None,
+                   "uncertainty": runner.uncertainty.to_dict(),
                    **result.to_dict(), "paper_smallest_stable_deadband_lbf": paper,
                    "wall_s": wall}
         answer = result.answer_lbf
