@@ -119,13 +119,13 @@ def realtime(rate_hz: float, duration_s: float) -> None:
         intervals[frame_id] = error[10:]  # skip the start-up
     bench_p99 = np.percentile(intervals[0x100], 99)
     periodic_p99 = np.percentile(intervals[0x7F0], 99)
-    reaction = np.asarray(result.loop.reaction_s) * 1e6
+    reaction_us = [result.loop.reaction_s.percentile(q) * 1e6 for q in (50, 99)]
     missed = int(np.isnan(result.loop.record.latency_s).sum())
     print(f"| {rate_hz:g} Hz, {duration_s:g} s | bench lateness p50 {np.median(own):.1f} / "
           f"p99 {np.percentile(own, 99):.1f} / max {own.max():.0f} µs | bench interval error "
           f"p99 {bench_p99:.1f} µs | send_periodic interval error p99 {periodic_p99:.1f} µs | "
-          f"ratio {periodic_p99 / bench_p99:.1f}× | reaction p50 {np.median(reaction):.0f} / "
-          f"p99 {np.percentile(reaction, 99):.0f} µs | missed {missed} "
+          f"ratio {periodic_p99 / bench_p99:.1f}× | reaction p50 {reaction_us[0]:.0f} / "
+          f"p99 {reaction_us[1]:.0f} µs | missed {missed} "
           f"| {'; '.join(result.report['scheduling'])} |")
 
 

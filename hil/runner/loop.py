@@ -45,6 +45,7 @@ from hil.protocol import (
 )
 from hil.protocol.contract import unjudged_checks
 from hil.runner.pairing import DEAD_AFTER_MISSED, ReplyPairing
+from hil.runner.reaction import ReactionTimes
 from hil.runner.realtime import WALL_CLOCK, Clock
 from hil.scenarios import Scenario
 from hil.sensors.loadcell import LoadCell as LoadCellSensor
@@ -134,7 +135,7 @@ class LoopResult:
     frames_received: int
     aborted: bool
     wall_s: float
-    reaction_s: list[float]
+    reaction_s: ReactionTimes  # bounded: exact figures for ordinary runs
     late_replies: int = 0  # ValveCmds that came after the next LoadCell left (counted missed)
     own_frames_seen: int = 0  # the bench's own frames looped back (udp_multicast does)
     watchdog_closes: int = 0  # Mode WATCHDOG ValveCmds closing both valves (never a reply)
@@ -166,7 +167,7 @@ class _Run:
     sent_window: dict[tuple[int, bytes], int] = field(default_factory=dict)  # sends remembered
     rejected: Counter = field(default_factory=Counter)
     last_rejection: str = ""  # why the last frame was rejected, for an error that needs it
-    reaction_s: list[float] = field(default_factory=list)
+    reaction_s: ReactionTimes = field(default_factory=ReactionTimes)
     last_row: TraceRow | None = None
     last_status: ControllerStatus | None = None
     bus_dead: bool = False

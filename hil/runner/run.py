@@ -426,7 +426,7 @@ def build_report(
     """The ``report.json`` document (schema in ``docs/report.md``)."""
     record = result.record
     simulated = record.duration_s
-    reaction = np.asarray(result.reaction_s)
+    reaction = result.reaction_s
     return {
         "schema": REPORT_SCHEMA,
         "verdict": outcome.value,
@@ -453,8 +453,8 @@ def build_report(
         "scheduling": scheduling,
         "durations": {"simulated_s": simulated, "wall_s": result.wall_s,
                       "speed_vs_real_time": simulated / result.wall_s if result.wall_s else None},
-        "reaction_latency_p99_us": float(np.percentile(reaction, 99) * 1e6)
-        if reaction.size else None,
+        "reaction_latency_p99_us": float(reaction.percentile(99) * 1e6)
+        if len(reaction) else None,
         "samples": record.samples,
         # What a recorded run needs beyond trace.csv and the bus log to be judged again.
         "record": {
