@@ -47,13 +47,12 @@ PYPROJECT_TABLE = ("tool", "vbs-hil")
 #: A path to the bench config, or ``none`` for no file at all (tests, a clean run).
 ENV_VAR = "VBS_HIL_CONFIG"
 
-CONTROLLERS = ("ma", "kf", "external")
+#: The clocks a run keeps (``hil run --fast/--realtime``, ``clock``, the plugin's ``hil_clock``).
 CLOCKS = ("fast", "realtime")
 #: The firmware stub process's default start-up allowance: the slow qemu guest took 21.8 s under
 #: a bus flood, so 20 s was too tight; a stub that is up prints its ready line at once anyway.
 DEFAULT_STUB_START_TIMEOUT_S = 60.0
 MAX_STUB_START_TIMEOUT_S = 3600.0
-MAX_BITRATE = 10_000_000
 #: can.Bus keywords that have a key of their own here, so [bus.options] cannot say them twice.
 OWN_BUS_KEYS = ("interface", "channel", "bitrate", "data_bitrate", "fd", "bustype")
 
@@ -231,6 +230,8 @@ def parse_bench_config(table: Mapping[str, Any], path: Path, prefix: str = "") -
         _read_bus(reader, table["bus"], config)
     for key in ("controller", "clock"):
         if key in table:
+            from hil.runner.controller import CONTROLLERS  # not at the top: it imports us
+
             choices = CONTROLLERS if key == "controller" else CLOCKS
             value = reader.string(table[key], key).strip().lower()
             if value not in choices:
@@ -258,7 +259,7 @@ def parse_bench_config(table: Mapping[str, Any], path: Path, prefix: str = "") -
 
 
 def _read_bus(reader: _Reader, value: Any, config: BenchConfig) -> None:
-    from hil.bus.open import NO_BITRATE, BusSpecError, parse_bus_spec
+    from hil.bus.open import MAX_BITRATE, NO_BITRATE, BusSpecError, parse_bus_spec
 
     if isinstance(value, str):
         value = {"spec": value}

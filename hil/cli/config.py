@@ -13,8 +13,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from hil.benchconfig import CONTROLLERS, BenchConfig, load_bench_config
+from hil.benchconfig import BenchConfig, load_bench_config
 from hil.cli.argtypes import seconds
+from hil.runner.controller import CONTROLLERS
 
 
 def add_bench_arguments(parser: argparse.ArgumentParser, *, controller: bool = True,

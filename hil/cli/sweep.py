@@ -133,7 +133,9 @@ def _run(args: argparse.Namespace) -> int:
     if any(not (d > 0 and math.isfinite(d)) for d in args.deadband):
         raise ConfigError(f"got {args.deadband}; every deadband must be > 0 lbf",
                           field="--deadband")
-    unknown = sorted(set(args.controller) - {"ma", "kf"})
+    from hil.runner.controller import STUB_CONTROLLERS
+
+    unknown = sorted(set(args.controller) - set(STUB_CONTROLLERS))
     if unknown:
         raise ConfigError(f"got {', '.join(unknown)}; a sweep runs the stub controllers ma, kf",
                           field="--controller")

@@ -45,7 +45,10 @@ from hil.bus.open import opened_as
 from hil.errors import ConfigError, ControllerError
 from hil.protocol import Codec
 
-CONTROLLERS = ("ma", "kf", "external")
+#: The firmware stub's controllers (what a sweep, a study or a tune can run).
+STUB_CONTROLLERS = ("ma", "kf")
+#: What ``--controller`` names: a stub controller, or ``external`` (a board on the bus).
+CONTROLLERS = (*STUB_CONTROLLERS, "external")
 #: Bench bus spec meaning: start the stub as an slcan adapter on a pty and open that.
 SLCAN_PTY = "slcan-pty"
 #: Where a stub controller runs: stepped in the bench's thread, on a thread, as a process.

@@ -23,12 +23,12 @@ from typing import Any
 
 from hil.config import load_toml
 from hil.errors import ConfigError
+from hil.runner.controller import STUB_CONTROLLERS as CONTROLLERS
 from hil.study.seeds import MAX_ROOT_SEED
 from hil.study.uncertainty import Uncertainty, parse_uncertainty
 
 #: The most draws per (controller, deadband) a study may ask for.
 MAX_CASES = 100_000
-CONTROLLERS = ("ma", "kf")
 
 
 @dataclass(frozen=True)

@@ -19,10 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from hil.checks import RunRecord
+from hil.runner.controller import STUB_CONTROLLERS as CONTROLLERS
 from hil.study.tune import CaseOutcome
-
-#: The stub controllers tune can run (an external controller is not restarted per case).
-CONTROLLERS = ("ma", "kf")
 
 
 def _record_of(case: Any) -> RunRecord:
