@@ -107,9 +107,39 @@ class BenchConfig:
         return "default" if setting is None else setting.source
 
     def override(self, key: str, value: Any, source: str) -> None:
-        """A command-line value over the file's (None: not given, the file's stays)."""
-        if value is not None:
+        """A command-line value over the file's (None: not given, the file's stays); the bus
+        goes through :meth:`override_bus`."""
+        if key == "bus":
+            self.override_bus(value, source)
+        elif value is not None:
             self.settings[key] = Setting(value, source)
+
+    def override_bus(self, spec: str | None, source: str) -> None:
+        """A bus named by ``source`` (``--bus``, ``--hil-bus``, ``hil_bus``) over the file's.
+
+        The file's bus keywords (bit rates, FD, ``[bus.options]``) are that bus's: they stay
+        for the same interface and channel, and are shown as not applied for another one
+        (PCAN options would reach an slcan adapter). A spec's own ``@bitrate`` beats the
+        file's bit rate. None: no bus named, the file's stays.
+
+        Raises:
+            ConfigError: naming ``source``, for a malformed spec.
+        """
+        if spec is None:
+            return
+        spec = spec.strip()
+        parsed = _parse_spec(spec, source)
+        named = self.settings["bus"]
+        same = _bus_identity(named.value) == _bus_identity(spec)
+        self.settings["bus"] = Setting(str(parsed) if parsed is not None else spec, source)
+        if not same:
+            owner = named.value or "python-can's configured bus"
+            for key, setting in list(self.settings.items()):
+                if key.startswith("bus.") and setting.source != "default":
+                    self.settings[key] = Setting(None, f"not applied: {setting.source} is for "
+                                                 f"{owner}, not {source} {spec}")
+        if parsed is not None and parsed.bitrate is not None:
+            self.settings["bus.bitrate"] = Setting(parsed.bitrate, source)
 
     def override_limits(self, limits: Mapping[str, float], source: str = "--limit") -> None:
         for name, bound in limits.items():
@@ -135,7 +165,7 @@ class BenchConfig:
     def bus_kwargs(self) -> dict[str, Any]:
         """The ``can.Bus`` keywords besides the spec: bit rates, FD and ``[bus.options]``."""
         out = {k.removeprefix("bus.options."): s.value for k, s in self.settings.items()
-               if k.startswith("bus.options.")}
+               if k.startswith("bus.options.") and s.value is not None}
         for key in ("bitrate", "data_bitrate", "fd"):
             if self.value(f"bus.{key}") is not None:
                 out[key] = self.value(f"bus.{key}")
@@ -161,6 +191,28 @@ def _show(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:g}"
     return str(value)
+
+
+def _parse_spec(spec: str, source: str) -> Any:
+    """The parsed spec (``hil.bus.open.BusSpec``), None for ``virtual`` and ``slcan-pty`` (the
+    bench's own, no python-can spec)."""
+    from hil.bus.open import BusSpecError, parse_bus_spec
+    from hil.runner.controller import SLCAN_PTY
+
+    if spec in (SLCAN_PTY, "virtual"):
+        return None
+    try:
+        return parse_bus_spec(spec)
+    except BusSpecError as error:
+        raise ConfigError(str(error), field=source) from None
+
+
+def _bus_identity(spec: str | None) -> tuple[str, str | None] | str | None:
+    """What makes two specs the same adapter: interface and channel, not the bit rate."""
+    if spec is None:
+        return None
+    parsed = _parse_spec(spec, "bus")
+    return spec if parsed is None else (parsed.interface, parsed.channel)
 
 
 def find_config(start: str | Path | None = None) -> tuple[Path, tuple[str, ...]] | None:
@@ -292,6 +344,9 @@ def _read_bus(reader: _Reader, value: Any, config: BenchConfig) -> None:
                 raise reader.error(spec_key, str(error)) from None
             spec = str(parsed)
         reader.put(config, "bus", spec, spec_key)
+        if parsed is not None and parsed.bitrate is not None:
+            # The spec's @rate is this bus's bit rate: kept when --bus names the bus bare.
+            reader.put(config, "bus.bitrate", parsed.bitrate, spec_key)
     for key in ("bitrate", "data_bitrate"):
         if key not in value:
             continue

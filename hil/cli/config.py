@@ -47,7 +47,9 @@ def bench_from_args(args: argparse.Namespace) -> BenchConfig:
 
 
 def apply_args(bench: BenchConfig, args: argparse.Namespace) -> None:
-    """Command-line options over the file's values (an option not given leaves them)."""
+    """Command-line options over the file's values (an option not given leaves them): the one
+    merge every subcommand that reads the bench config uses. ``--bus`` keeps the file's bus
+    keywords only for the bus the file names (:meth:`BenchConfig.override_bus`)."""
     bench.override("bus", getattr(args, "bus", None), "--bus")
     bench.override("controller", getattr(args, "controller", None), "--controller")
     fast = getattr(args, "fast", None)
@@ -76,14 +78,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from hil.bus.open import parse_bus_spec
     from hil.cli.check import limits_from
-    from hil.runner.controller import SLCAN_PTY
 
     limits_from(args.limit)  # a --limit that names no check: refused as hil run would
-    if args.bus not in (None, SLCAN_PTY, "virtual"):
-        parse_bus_spec(args.bus)
-    bench = bench_from_args(args)
+    bench = bench_from_args(args)  # a malformed --bus: refused naming it
     rows = bench.rows()
     if args.json:
         data: dict[str, Any] = {"file": str(bench.path) if bench.path else None}

@@ -22,9 +22,11 @@ from pathlib import Path
 import can
 
 from hil.bus import multicast, open_bus
+from hil.bus.open import opened_label
 from hil.checks.measurement import format_figure as fmt_value
 from hil.cli import console as cli_console
 from hil.cli.argtypes import seconds
+from hil.cli.config import bench_from_args
 from hil.errors import ConfigError
 from hil.replay import count_frames, frame_ids, replay
 
@@ -37,7 +39,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--bus", metavar="SPEC",
                         help="interface:channel[@bitrate], e.g. socketcan:vcan0, "
                         "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2 "
-                        "(default: python-can's configuration). " + multicast.BUS_HELP)
+                        "(default: the bench config's, else python-can's configuration). "
+                        + multicast.BUS_HELP)
     clock = parser.add_mutually_exclusive_group()
     clock.add_argument("--realtime", dest="realtime", action="store_true", default=True,
                        help="keep the recorded spacing (default)")
@@ -60,13 +63,20 @@ def _run(args: argparse.Namespace) -> int:
     # The whole log is read once before the bus opens: a corrupt, truncated or empty log is a
     # setup error (exit 3), not "0 frames replayed".
     count_frames(args.log)
-    ids = frame_ids(args.frames.split(",")) if args.frames else None
+    # The bench's bus with its keywords, or --bus (hil config shows which).
+    bench = bench_from_args(args)
+    codec = None
+    if args.frames and (bench.value("dbc") or bench.value("mapping")):
+        from hil.protocol import load_codec
+
+        codec = load_codec(bench.value("dbc"), bench.value("mapping"))  # the names of its DBC
+    ids = frame_ids(args.frames.split(","), codec) if args.frames else None
     if ids is not None and not ids:
         raise ConfigError(f"got {args.frames!r}; expected DBC message names or IDs, e.g. "
                           "LoadCell,Setpoint", field="--frames")
-    bus = open_bus(args.bus)
+    bus = open_bus(bench.value("bus"), **bench.bus_kwargs())
     stop = threading.Event()
-    console.print(f"hil replay: [cyan]{args.log}[/] onto [cyan]{args.bus or 'python-can config'}"
+    console.print(f"hil replay: [cyan]{args.log}[/] onto [cyan]{opened_label(bus)}"
                   f"[/], {'real time' if args.realtime else 'fast'}"
                   + (f", only {args.frames}" if args.frames else ""), highlight=False)
     try:

@@ -24,14 +24,14 @@ from pathlib import Path
 import can
 from rich.console import Console
 
-from hil.benchconfig import load_bench_config
 from hil.bus import multicast, open_bus
-from hil.bus.open import opened_as
+from hil.bus.open import opened_label
 from hil.checks import Verdict, verdict
 from hil.cli import console as cli_console
 from hil.cli import exit_code
 from hil.cli.argtypes import duration_s
 from hil.cli.check import add_limit_argument, limits_from, print_checks
+from hil.cli.config import bench_from_args
 from hil.errors import ConfigError
 from hil.files import check_bus_log_name
 from hil.observer import BusObserver
@@ -96,12 +96,7 @@ class _Lines:
 def _run(args: argparse.Namespace) -> int:
     console = cli_console()
     limits_from(args.limit)  # a --limit naming no check: exit 3 before the bus opens
-    bench = load_bench_config()
-    bench.override("bus", args.bus, "--bus")
-    bench.override_limits(dict(args.limit or []))
-    for key in ("dbc", "mapping"):
-        value = getattr(args, key, None)
-        bench.override(key, Path(value) if value is not None else None, f"--{key}")
+    bench = bench_from_args(args)
     # The protocol before the bus opens: a mapping that does not fit its DBC is one line.
     codec = load_codec(bench.value("dbc"), bench.value("mapping"))
     limits = bench.limits
@@ -112,7 +107,7 @@ def _run(args: argparse.Namespace) -> int:
             raise ConfigError("no such folder; expected an existing folder for the log",
                               source=str(args.log.parent), field="--log")
     bus = open_bus(bus_spec, **bench.bus_kwargs())
-    spec = bus_spec or _label(opened_as(bus))
+    spec = opened_label(bus)  # with the bit rate it was opened at, wherever that came from
     observer = BusObserver(codec, description=spec)
     observer.limits = limits
     listeners: list[can.Listener] = [observer]
@@ -189,9 +184,3 @@ def _receiver_gone(notifier: can.Notifier, observer: BusObserver) -> str | None:
         return (f"python-can's receive thread ended at {observer.elapsed_s():.1f} s"
                 + (f": {type(error).__name__}: {error}" if error is not None else ""))
     return None
-
-
-def _label(opened: dict) -> str:
-    channel = opened.get("channel")
-    return f"{opened.get('interface')}:{channel}" if channel is not None else \
-        str(opened.get("interface"))

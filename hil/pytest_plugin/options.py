@@ -216,9 +216,13 @@ def resolve_options(config: pytest.Config) -> HilOptions:
         setting = bench.settings.get(key)
         return "" if setting is None or setting.source == "default" else str(setting.value)
 
-    bus = config.getoption("hil_bus")
-    if bus is None and (ini("hil_bus") or from_bench("bus")):
-        bus = parse_bus(ini("hil_bus") or from_bench("bus"))
+    # The option, then the ini file, over the bench config's bus; the file's bus keywords
+    # only for its own bus (BenchConfig.override_bus, as hil run --bus).
+    bus, source = config.getoption("hil_bus"), "--hil-bus"
+    if bus is None and ini("hil_bus"):
+        bus, source = parse_bus(ini("hil_bus")), "hil_bus"
+    bench.override_bus(bus, source)
+    bus = parse_bus(bench.value("bus")) if bench.value("bus") is not None else None
     controller = config.getoption("hil_controller")
     if controller is None and (ini("hil_controller") or from_bench("controller")):
         controller = parse_controller(ini("hil_controller") or from_bench("controller"))

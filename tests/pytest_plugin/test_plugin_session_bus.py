@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from conftest import QUIET, run
+from test_real_board_doc import board  # noqa: F401  (a fixture)
 
 pytest_plugins = ["pytester"]
 
@@ -106,3 +107,37 @@ def test_protocol(hil_run):
 """)
     (pytester.path / "vbs-hil.toml").write_text('dbc = "vbs-alt.dbc"\nmapping = "vbs-alt.toml"\n')
     run(pytester).assert_outcomes(passed=1)
+
+
+OPENED = """
+def test_opened(hil_run):
+    result = hil_run("paper-step", duration_s=1)
+    opened = result.report["bus"]["opened"]
+    print("OPENED", opened["interface"], opened["bitrate"], sorted(opened["options"]))
+"""
+
+
+def test_the_bench_configs_bus_keywords_stay_off_another_bus(pytester, monkeypatch):
+    # A PCAN adapter's 800 kbit/s and driver option, in the file, reached --hil-bus slcan-pty:
+    # every test failed on slcan's "Invalid bitrate".
+    pytest.importorskip("serial")
+    monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)
+    pytester.makepyfile(OPENED)
+    (pytester.path / "vbs-hil.toml").write_text(
+        '[bus]\nspec = "pcan:PCAN_USBBUS1"\nbitrate = 800000\n[bus.options]\nf_clock_mhz = 80\n')
+    result = run(pytester, "--hil-bus", "slcan-pty", "-s")
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(["*OPENED slcan None *"])
+    assert "f_clock_mhz" not in result.stdout.str()
+
+
+def test_a_hil_bus_bitrate_beats_the_bench_configs_for_that_bus(pytester, monkeypatch,
+                                                                board):  # noqa: F811
+    monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)
+    pytester.makepyfile(OPENED)
+    (pytester.path / "vbs-hil.toml").write_text(
+        f'[bus]\nspec = "slcan:{board}"\nbitrate = 500000\n[bus.options]\nrtscts = false\n')
+    result = run(pytester, "--hil-bus", f"slcan:{board}@250000", "--hil-controller",
+                 "external", "--hil-realtime", "-s")
+    # The same adapter: its own option still applies, the bit rate is the one asked for.
+    result.stdout.fnmatch_lines(["*OPENED slcan 250000 ['rtscts', *"])
