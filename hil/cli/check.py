@@ -1,9 +1,12 @@
 """``hil check DIR_OR_LOG``: judge a recorded run again, from its files alone.
 
 A run folder (``trace.csv``, ``report.json``, the bus log) gives back every check with the values
-the run reported. A bus log alone gives what can be judged from the bus (timing, valves, the
-controller's estimate); the checks that need the true plant force or the cylinder's air are listed
-as not judged, with the reason.
+the run reported, judged by the limits and protocol it was run with (its ``report.json``). A bus
+log alone gives what can be judged from the bus (timing, valves, the controller's estimate); the
+checks that need the true plant force or the cylinder's air are listed as not judged, with the
+reason. A bus log is judged as ``hil run`` judges: the defaults, then the bench config's limits,
+``dbc`` and ``mapping`` (``hil config``), then ``--limit``, ``--dbc`` and ``--mapping``; the
+output names the bench config read.
 
 Exit codes as ``hil run``'s: 0 pass, 1 fail, 2 inconclusive (the bench missed its schedule),
 3 usage or file error, 4 incomplete (the run did not finish: its ``report.json`` is still the one
@@ -32,7 +35,7 @@ from hil.cli import exit_code
 from hil.errors import ConfigError
 from hil.files import writable_file
 from hil.recorded import load, not_judged
-from hil.runner.recorder import INCOMPLETE
+from hil.runner.recorder import INCOMPLETE, TRACE_NAME
 
 
 def parse_limit(text: str) -> tuple[str, float]:
@@ -71,7 +74,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                         help="also write the checks and the verdict as JSON")
     parser.add_argument("--dbc", metavar="FILE",
                         help="the DBC the log speaks (default: a run folder's own, from its "
-                        "report.json, else fixtures/vbs.dbc)")
+                        "report.json; a bus log's: the bench config's, else fixtures/vbs.dbc)")
     parser.add_argument("--mapping", metavar="FILE",
                         help="the mapping of the bench's roles onto --dbc (docs/protocol.md)")
     parser.set_defaults(func=_run)
@@ -140,19 +143,38 @@ def _run(args: argparse.Namespace) -> int:
     console = cli_console()
     if args.json:
         writable_file(args.json, "--json")
+    cli_limits = limits_from(args.limit)
+    run_folder = args.path.is_dir() and (args.path / TRACE_NAME).exists()
+    bench = None
     codec = None
-    if getattr(args, "dbc", None) or getattr(args, "mapping", None):
+    if not run_folder:
+        # A bench's bus log is judged as hil run judges: defaults < bench config < options.
+        from hil.cli.config import bench_from_args
+
+        bench = bench_from_args(args)
+        dbc, mapping = bench.value("dbc"), bench.value("mapping")
+    else:  # a run folder speaks the protocol its report.json names, unless told otherwise
+        dbc, mapping = getattr(args, "dbc", None), getattr(args, "mapping", None)
+    if dbc or mapping:
         from hil.protocol import load_codec
 
-        codec = load_codec(args.dbc, args.mapping)
+        codec = load_codec(dbc, mapping)
     run = load(args.path, codec)
-    if args.limit:
-        run.limits = {**run.limits, **limits_from(args.limit)}
+    run.limits = bench.limits if bench is not None else {**run.limits, **cli_limits}
     measurements, outcome = run.judge()
     what = ("run folder" if args.path.is_dir() else "bus log") + (
         f", bus log {run.bus_log.name}" if run.bus_log and args.path.is_dir() else "")
     console.print(f"hil check: [cyan]{args.path}[/] ({what}; {run.record.samples} samples, "
                   f"{run.record.duration_s:.1f} s, {run.record.clock} clock)", highlight=False)
+    if bench is not None:
+        console.print(f"bench config {bench.path}: its limits, dbc and mapping (hil config)"
+                      if bench.path else "no bench config: the default limits and protocol",
+                      highlight=False)
+    elif (run.report or {}).get("record"):
+        console.print("judged by the run's own limits and protocol (report.json)"
+                      + (", --limit over them" if cli_limits else "")
+                      + (", --dbc/--mapping over its protocol" if dbc or mapping else ""),
+                      highlight=False)
     for note in run.notes:
         console.print(f"[yellow]note[/]: {note}", highlight=False)
     print_checks(console, measurements, outcome, show_estimate=not run.has_true_force)
