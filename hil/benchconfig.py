@@ -4,8 +4,11 @@ A bench keeps its adapter, bit rates, controller, protocol files, limits, output
 in one file instead of typing them on every command. :func:`find_config` looks for it from the
 working directory upward (the first folder holding either file wins; ``vbs-hil.toml`` before
 ``pyproject.toml``), or takes the file named by ``$VBS_HIL_CONFIG`` (``none``: no file at all).
-``hil run``, ``hil sweep``, ``hil watch``, ``hil config`` and the pytest plugin read it; an
-option given on the command line wins over it, and it wins over the defaults.
+``hil run``, ``hil sweep``, ``hil watch``, ``hil replay``, ``hil check`` (of a bus log),
+``hil config`` and the pytest plugin read it; an option given on the command line wins over it,
+and it wins over the defaults. The ``[bus]`` keywords belong to the bus the file names: a
+command-line bus on the same interface and channel keeps them (its own ``@bitrate`` first),
+another bus gets none (:meth:`BenchConfig.override_bus`).
 
 The file (every key optional; paths are relative to the file's folder)::
 

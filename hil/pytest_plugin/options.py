@@ -3,7 +3,8 @@
 A command-line option wins over its ini setting, which wins over the bench config
 (``vbs-hil.toml`` or ``[tool.vbs-hil]``, :mod:`hil.benchconfig`, found from the directory pytest
 was started in upward), which wins over the default. The bench config also gives the bus's
-``can.Bus`` keywords (bit rates, FD, a driver's own), limits for every run (below
+``can.Bus`` keywords (bit rates, FD, a driver's own; only for the bus it names, as ``hil run
+--bus``), limits for every run (below
 ``pytest_hil_limits`` and a test's own) and the stub's start-up timeout. Every value goes
 through one parser that raises :class:`pytest.UsageError` with the option, the value and what is
 allowed, so a typo stops the session before the first test instead of failing every test.
