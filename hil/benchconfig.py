@@ -138,7 +138,7 @@ class BenchConfig:
         if not same:
             owner = named.value or "python-can's configured bus"
             for key, setting in list(self.settings.items()):
-                if key.startswith("bus.") and setting.source != "default":
+                if key.startswith("bus.") and setting.value is not None:
                     self.settings[key] = Setting(None, f"not applied: {setting.source} is for "
                                                  f"{owner}, not {source} {spec}")
         if parsed is not None and parsed.bitrate is not None:
