@@ -3,7 +3,8 @@
 A command-line option wins over its ini setting, which wins over the bench config
 (``vbs-hil.toml`` or ``[tool.vbs-hil]``, :mod:`hil.benchconfig`, found from the directory pytest
 was started in upward), which wins over the default. The bench config also gives the bus's
-``can.Bus`` keywords (bit rates, FD, a driver's own), limits for every run (below
+``can.Bus`` keywords (bit rates, FD, a driver's own; only for the bus it names, as ``hil run
+--bus``), limits for every run (below
 ``pytest_hil_limits`` and a test's own) and the stub's start-up timeout. Every value goes
 through one parser that raises :class:`pytest.UsageError` with the option, the value and what is
 allowed, so a typo stops the session before the first test instead of failing every test.
@@ -31,13 +32,12 @@ from pathlib import Path
 
 import pytest
 
-from hil.benchconfig import DEFAULT_STUB_START_TIMEOUT_S, load_bench_config
+from hil.benchconfig import CLOCKS, DEFAULT_STUB_START_TIMEOUT_S, load_bench_config
 from hil.bus import BusSpecError, parse_bus_spec
 from hil.errors import ConfigError
 from hil.pytest_plugin.locks import DEFAULT_TIMEOUT_S, parse_timeout
 from hil.runner.controller import CONTROLLERS, SLCAN_PTY
 
-CLOCKS = ("fast", "realtime")
 #: Bus specs that are not python-can interfaces of their own.
 SPECIAL_BUSES = ("virtual", SLCAN_PTY)
 
@@ -217,9 +217,13 @@ def resolve_options(config: pytest.Config) -> HilOptions:
         setting = bench.settings.get(key)
         return "" if setting is None or setting.source == "default" else str(setting.value)
 
-    bus = config.getoption("hil_bus")
-    if bus is None and (ini("hil_bus") or from_bench("bus")):
-        bus = parse_bus(ini("hil_bus") or from_bench("bus"))
+    # The option, then the ini file, over the bench config's bus; the file's bus keywords
+    # only for its own bus (BenchConfig.override_bus, as hil run --bus).
+    bus, source = config.getoption("hil_bus"), "--hil-bus"
+    if bus is None and ini("hil_bus"):
+        bus, source = parse_bus(ini("hil_bus")), "hil_bus"
+    bench.override_bus(bus, source)
+    bus = parse_bus(bench.value("bus")) if bench.value("bus") is not None else None
     controller = config.getoption("hil_controller")
     if controller is None and (ini("hil_controller") or from_bench("controller")):
         controller = parse_controller(ini("hil_controller") or from_bench("controller"))
