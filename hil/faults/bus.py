@@ -29,7 +29,6 @@ gives per sample; in real time it is a thread of its own.
 from __future__ import annotations
 
 import threading
-import time
 from collections import Counter, deque
 from collections.abc import Callable
 
@@ -41,6 +40,7 @@ from hil.errors import ConfigError
 from hil.faults.catalogue import FaultKind, Param
 from hil.faults.schedule import FaultSchedule, FaultWindow
 from hil.protocol import Codec, FrameError, LoadCell, ValveCmd, ValveMode
+from hil.runner.realtime import WALL_CLOCK, Clock
 
 _EVERY_N = Param("every_n", 1, "act on every n-th frame of the window (1: every frame)", ge=1,
                  integer=True)
@@ -143,12 +143,15 @@ class FaultBus(can.BusABC):
             :meth:`received_only`).
         on_time: called with the run time of every frame the bench sends (the controller
             seam's clock, :class:`hil.faults.controller.ControllerFaults`).
+        clock: the wall clock delays and babble are timed by and slept on: the loop's
+            (:class:`hil.runner.realtime.Clock`), so that a test's clock drives both alike.
     """
 
     def __init__(self, bus: can.BusABC, schedule: FaultSchedule, codec: Codec, *, seed: int = 0,
                  fast: bool = True, log: Callable[[can.Message], None] | None = None,
-                 on_time: Callable[[float], None] | None = None):
+                 on_time: Callable[[float], None] | None = None, clock: Clock | None = None):
         self.inner = bus
+        self.clock = clock or WALL_CLOCK
         self.on_time = on_time
         self.controller_faults = None  # the controller seam's player, when it has windows
         self.windows: tuple[FaultWindow, ...] = tuple(schedule.of("bus.").windows)
@@ -167,7 +170,7 @@ class FaultBus(can.BusABC):
         # Real time: (due wall time, frame, whether the loop knows it), oldest first.
         self._delayed: deque[tuple[float, can.Message, bool]] = deque()
         self._now_s = 0.0  # the run time of the last frame sent (the current sample)
-        self._wall_at_now = time.perf_counter()
+        self._wall_at_now = self.clock.now()
         self._went_out: int | None = None  # see loadcell_went_out
         self._last_seen: int | None = None  # the counter of the last well-formed LoadCell out
         self._tripped = False  # a watchdog close came since the last accepted LoadCell
@@ -209,7 +212,7 @@ class FaultBus(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         t = float(msg.timestamp)
-        self._now_s, self._wall_at_now = t, time.perf_counter()
+        self._now_s, self._wall_at_now = t, self.clock.now()
         if not self._started:
             self._start_threads()
         if self.on_time is not None:
@@ -239,10 +242,10 @@ class FaultBus(can.BusABC):
             loops = known and m is msg
             known = known and not loops
             if delay_s > 0 and self.fast:
-                time.sleep(delay_s)  # fast: the controller's clock sees the delay
+                self.clock.sleep(delay_s)  # fast: the controller's clock sees the delay
                 delay_s = 0.0
             if delay_s > 0:
-                self._delayed.append((time.perf_counter() + delay_s, m, loops))
+                self._delayed.append((self.clock.now() + delay_s, m, loops))
             else:
                 self._out(m, t, timeout, loops=loops)
 
@@ -369,7 +372,7 @@ class FaultBus(can.BusABC):
 
     def _release_delayed(self) -> None:
         delayed = self._delayed
-        now = time.perf_counter()
+        now = self.clock.now()
         while delayed and delayed[0][0] <= now:
             due, msg, loops = delayed.popleft()
             t_s = self._now_s + (due - self._wall_at_now)
@@ -383,18 +386,18 @@ class FaultBus(can.BusABC):
     # -- receiving -------------------------------------------------------------------------------
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        end = None if timeout is None else time.perf_counter() + timeout
+        end = None if timeout is None else self.clock.now() + timeout
         while True:
             self._release_delayed()
             if self._inbox:
                 return self._inbox.popleft()
-            wait = None if end is None else max(end - time.perf_counter(), 0.0)
+            wait = None if end is None else max(end - self.clock.now(), 0.0)
             if self._delayed:
-                until_due = max(self._delayed[0][0] - time.perf_counter(), 0.0)
+                until_due = max(self._delayed[0][0] - self.clock.now(), 0.0)
                 wait = until_due if wait is None else min(wait, until_due)
             msg = self.inner.recv(wait)
             if msg is None:
-                if end is not None and time.perf_counter() >= end:
+                if end is not None and self.clock.now() >= end:
                     return None
                 if end is None and not self._delayed:
                     return None
@@ -447,13 +450,13 @@ class FaultBus(can.BusABC):
                else can.Message(is_error_frame=True, is_extended_id=False))
         next_wall = None
         while not self._stop.is_set():
-            t = self._now_s + (time.perf_counter() - self._wall_at_now)
+            t = self._now_s + (self.clock.now() - self._wall_at_now)
             if w.end_s is not None and t >= w.end_s:
                 return
             if t < w.start_s:
                 self._stop.wait(min(w.start_s - t, 0.05))
                 continue
-            now = time.perf_counter()
+            now = self.clock.now()
             next_wall = now if next_wall is None else next_wall
             if now < next_wall:
                 self._stop.wait(next_wall - now)
@@ -530,7 +533,8 @@ def check_seams(schedule: FaultSchedule, bus_spec: str | None, controller: str, 
 
 
 def with_faults(bus: can.BusABC, schedule: FaultSchedule, codec: Codec, controller, *,
-                seed: int, fast: bool, log: Callable[[can.Message], None] | None
+                seed: int, fast: bool, log: Callable[[can.Message], None] | None,
+                clock: Clock | None = None,
                 ) -> tuple[FaultBus, Callable[[can.Message], None] | None]:
     """``bus`` wrapped to play the schedule's bus and controller faults, and the ``on_frame``
     the loop is to log with (received frames only: the wrapper logs the wire's)."""
@@ -538,7 +542,7 @@ def with_faults(bus: can.BusABC, schedule: FaultSchedule, codec: Codec, controll
 
     player = ControllerFaults(controller, schedule) if schedule.of("controller.") else None
     fault_bus = FaultBus(bus, schedule, codec, seed=seed, fast=fast, log=log,
-                         on_time=player.at if player else None)
+                         on_time=player.at if player else None, clock=clock)
     if player is not None:
         # Continued before the runner stops it: a stopped process takes no SIGTERM.
         stop = controller.stop

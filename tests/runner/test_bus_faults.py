@@ -234,3 +234,52 @@ def test_in_real_time_the_babbler_is_a_node_of_its_own_and_delays_are_on_the_wir
     sent = wire(tmp_path, 1, 2.95)
     assert len(sent) == 20
     assert all(m.timestamp - round(m.timestamp, 1) >= 0.029 for m in sent)
+
+
+class _StepClock:
+    """A wall clock that moves only when slept on (the loop's Clock seam)."""
+
+    def __init__(self):
+        self.t = 1000.0
+        self.slept: list[float] = []
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        self.slept.append(seconds)
+        self.t += seconds
+
+    def sleep_until(self, deadline: float, *, spin_s: float = 0.002) -> float:
+        self.t = max(self.t, deadline)
+        return self.t
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_delays_are_timed_by_the_clock_seam_not_the_host_clock(fast):
+    clock = _StepClock()
+    channel = virtual_channel()
+    inner = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    other = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    bus = FaultBus(inner, faults("bus.delay@0+100:delay_ms=5000"), CODEC, fast=fast,
+                   clock=clock)
+    try:
+        msg = CODEC.encode(LoadCell(10.0, 1, False, False, True))
+        msg.timestamp = 1.0
+        bus.send(msg)
+        if fast:
+            # The 5 s delay passed on the seam's clock: on the host's it would take 5 s.
+            assert clock.slept == [5.0]
+            assert other.recv(1.0) is not None
+        else:
+            assert clock.slept == [] and other.recv(0.05) is None  # held until due
+            clock.t += 4.9
+            bus.recv(0.0)
+            assert other.recv(0.05) is None
+            clock.t += 0.2  # now past due on the seam's clock: released, whatever the host's
+            bus.recv(0.0)
+            assert other.recv(1.0) is not None
+        assert bus.counts["bus.delay"] == 1
+    finally:
+        bus.shutdown()
+        other.shutdown()
