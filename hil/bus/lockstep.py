@@ -118,7 +118,7 @@ class LockstepBus(can.BusABC):
             is_error_frame=msg.is_error_frame,
             channel=self.channel,
             dlc=msg.dlc,
-            data=bytes(msg.data),
+            data=bytearray(msg.data),  # its own copy (bytes would be copied twice)
             is_fd=msg.is_fd,
             is_rx=True,
             bitrate_switch=msg.bitrate_switch,

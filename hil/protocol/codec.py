@@ -160,10 +160,12 @@ class _FastPacker:
         self.slots = tuple(
             (by_name[n].start, (1 << by_name[n].length) - 1, by_name[n].length,
              by_name[n].is_signed) for n in names)
+        self._pack_slots = tuple((start, mask) for start, mask, _, _ in self.slots)
 
     def pack(self, raws: list) -> bytearray:
         word = 0
-        for (start, mask, _, _), raw in zip(self.slots, raws, strict=True):
+        # Not strict: the codec builds ``raws`` one per signal (a strict zip costs 15 % here).
+        for (start, mask), raw in zip(self._pack_slots, raws, strict=False):
             word |= (raw & mask) << start
         return bytearray(word.to_bytes(self.length, "little"))
 
