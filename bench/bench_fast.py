@@ -15,6 +15,8 @@ hits both alike; the median of each and the median of the pairwise ratios are pr
    drawn before exiting (``--link thread --html wait``, this code's old way) and, with
    ``--before``, another installation's ``hil``.
 4. ``hil demo`` (what ``make demo`` runs): target ≤ 2 s.
+
+``--profile`` instead: where a fast paper run's CPU goes, by part of the bench (below).
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 
@@ -149,15 +153,89 @@ def processes(rounds: int, before: str | None) -> None:
               f"| {b:.2f} s / {cb:.2f} s ({against}) | {ratio:.2f}× / {cb / ca:.2f}× |")
 
 
+#: Where a sampled frame's file puts it (the first pattern that matches its path).
+_PARTS = (
+    ("codec (hil/protocol/codec.py)", "hil/protocol/codec.py"),
+    ("CRC (hil/protocol/integrity.py)", "hil/protocol/integrity.py"),
+    ("frame and row constructors (generated __init__/__new__)", "<string>"),
+    ("firmware stub's logic (firmware_stub/)", "firmware_stub/"),
+    ("trace CSV row (hil/runner/recorder.py)", "hil/runner/recorder.py"),
+    ("bus log (python-can's BLF writer)", "can/io/"),
+    ("python-can Message", "can/"),
+    ("loop (hil/runner/loop.py)", "hil/runner/loop.py"),
+    ("reply pairing (hil/runner/pairing.py)", "hil/runner/pairing.py"),
+    ("lock-step link (hil/bus/lockstep.py)", "hil/bus/lockstep.py"),
+    ("plant and load cell (hil/plant, hil/sensors, hil/faults/sensor.py)", "hil/plant/"),
+    ("plant and load cell (hil/plant, hil/sensors, hil/faults/sensor.py)", "hil/sensors/"),
+    ("plant and load cell (hil/plant, hil/sensors, hil/faults/sensor.py)", "hil/faults/sensor"),
+    ("record and checks (hil/checks, hil/trace.py)", "hil/checks/"),
+    ("record and checks (hil/checks, hil/trace.py)", "hil/trace.py"),
+    ("set-up: scenario, profile, codec, report (hil/)", "hil/"),
+)
+
+
+def _part(path: str) -> str:
+    for name, pattern in _PARTS:
+        if pattern in path:
+            return name
+    return "other (stdlib, numpy, zlib)"
+
+
+def profile(runs: int) -> None:
+    """Sample this thread's innermost Python frame every 0.5 ms while ``runs`` paper runs
+    (files written, lock-step) go, and print the share of samples each part of the bench
+    holds. Time in C (``csv.writer``, ``zlib``) counts to the Python function that called it.
+    A statistical profile without a profiler's hook on every call, which would inflate the
+    many small functions of a sample."""
+    main_id = threading.get_ident()
+    samples: Counter = Counter()
+    done = threading.Event()
+
+    def sampler() -> None:
+        while not done.wait(0.0005):
+            frame = sys._current_frames().get(main_id)
+            if frame is not None:
+                samples[_part(frame.f_code.co_filename)] += 1
+
+    with tempfile.TemporaryDirectory() as folder:
+        run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=0,
+                             out_dir=Path(folder) / "warm-up"))
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(1e-4)  # the sampler gets the interpreter when it wakes
+        thread = threading.Thread(target=sampler, daemon=True)
+        start_cpu = time.process_time()
+        thread.start()
+        try:
+            for i in range(1, runs + 1):
+                run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i,
+                                     out_dir=Path(folder) / str(i)))
+        finally:
+            done.set()
+            thread.join()
+            sys.setswitchinterval(switch)
+        cpu = (time.process_time() - start_cpu) / runs
+    total = sum(samples.values())
+    print(f"{runs} paper runs (KF ±1.25, files, lock-step), {cpu * 1e3:.0f} ms CPU a run "
+          f"with the sampler ({PAPER_S / cpu:,.0f}× real time); {total} samples\n")
+    print("| part | share | µs a sample (of 3150) |\n|---|---|---|")
+    for name, n in samples.most_common():
+        print(f"| {name} | {100 * n / total:.1f} % | {cpu * n / total / 3150 * 1e6:.1f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer rounds")
     parser.add_argument("--before", metavar="HIL",
                         help="another installation's hil command to compare whole processes to")
+    parser.add_argument("--profile", action="store_true",
+                        help="where a fast paper run's CPU goes, by part (no comparison)")
     args = parser.parse_args()
     rounds = 3 if args.quick else 7
     print(f"machine: {describe()}; load average {os.getloadavg()[0]:.1f} at the start\n")
+    if args.profile:
+        profile(5 if args.quick else 20)
+        return
     print("| fast runs | lock-step (now) | before | before / now |\n|---|---|---|---|")
     simulated(rounds)
     sweep(max(rounds // 2, 1))
