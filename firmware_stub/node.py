@@ -106,6 +106,7 @@ _REJECT_FIELD = {
     "length": "rejected_length",
     "unknown_id": "rejected_unknown",
     "range": "rejected_range",
+    "counter": "rejected_counter",  # an own E2E counter out of sequence (Codec.endpoint)
 }
 
 
@@ -138,7 +139,9 @@ class ControllerLogic:
     ):
         if not deadband_lbf >= 0:
             raise ValueError(f"deadband must be >= 0 lbf, got {deadband_lbf}")
-        self.codec = codec or load_codec()
+        # This node's own end of the bus: its E2E transmit counters and receive state are its
+        # own, not those of another node that shares the (cached) codec in this process.
+        self.codec = (codec or load_codec()).endpoint()
         self.estimator = estimator
         self.deadband_lbf = float(deadband_lbf)
         self.setpoint_lbf = 0.0 if setpoint_lbf is None else float(setpoint_lbf)
@@ -258,7 +261,7 @@ class ControllerLogic:
         self._last_loadcell_at = now
         if self._watchdog_tripped:
             self._watchdog_tripped = False
-            log.info("watchdog: LoadCell frames are back (counter %d)", frame.counter)
+            log.info("watchdog: LoadCell frames are back (counter %s)", frame.counter)
         counts["accepted"] += 1
 
         fault = frame.sensor_fault
@@ -296,6 +299,7 @@ class ControllerLogic:
         self._resync = True
         self._valves = (False, False)
         self._counts["watchdog_trips"] += 1
+        self.codec.resync()  # E2E counters too: whatever comes back after the silence is new
         log.warning(
             "watchdog: no valid LoadCell for %.3f s, valves closed",
             now - self._last_loadcell_at,

@@ -22,6 +22,7 @@ and the codec follows.
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 import operator
@@ -49,8 +50,9 @@ from hil.protocol.mapping import (
     is_fast,
 )
 
-#: The kinds of :class:`FrameError`.
-KINDS = ("unknown_id", "length", "crc", "range")
+#: The kinds of :class:`FrameError`. ``"counter"`` only from a bus end's codec
+#: (:meth:`Codec.endpoint`): an E2E counter out of sequence.
+KINDS = ("unknown_id", "length", "crc", "range", "counter")
 
 #: Classic CAN's longest frame; ``fixtures/vbs.dbc``'s frames all have it.
 FRAME_LENGTH = 8
@@ -73,7 +75,7 @@ class FrameError(ProtocolError):
     """A frame was rejected, or a value cannot be encoded.
 
     Attributes:
-        kind: one of ``"unknown_id"``, ``"length"``, ``"crc"``, ``"range"``.
+        kind: one of ``"unknown_id"``, ``"length"``, ``"crc"``, ``"range"``, ``"counter"``.
         frame_id: the arbitration ID, if there is one.
         frame_name: the DBC message name, if the ID is known.
     """
@@ -189,8 +191,10 @@ class _Spec:
     packer: Any
     scheme: Any
     counter_index: int | None  # the signal whose value the scheme sees as the counter
-    own_counter_index: int | None  # an E2E counter no role carries: the codec counts it
+    own_counter_index: int | None  # an E2E counter no role carries: each sender counts it
     own_counter_modulus: int
+    own_counter_signal: str | None
+    max_delta: int  # the E2E receiver's MaxDeltaCounter for the own counter
     n_signals: int
     defaults: dict[str, Any]
     cycle_time_s: float | None
@@ -199,7 +203,7 @@ class _Spec:
     is_fd: bool
     brs: bool
     fast: bool
-    tx_counter: int = 0
+    slot: int = 0  # index into a bus end's transmit and receive counter lists
 
 
 def _describe_range(field: _Field) -> str:
@@ -330,6 +334,8 @@ def _compile(mm: MessageMap, where: str, force_cantools: bool) -> _Spec:
         counter_index=counter_index,
         own_counter_index=own_counter_index,
         own_counter_modulus=own_modulus,
+        own_counter_signal=scheme.counter_signal if own_counter_index is not None else None,
+        max_delta=getattr(scheme, "max_delta_counter", 1),
         n_signals=len(names),
         defaults=defaults,
         cycle_time_s=cycle / 1000.0 if cycle else None,
@@ -371,6 +377,46 @@ class Codec:
             f"0x{s.frame_id:03X} {s.name}" for s in specs)
         kind = "IDs" if any(s.extended for s in specs) else "standard IDs"
         self._known = f"{kind} {listing}"
+        for slot, spec in enumerate(self._by_type.values()):
+            spec.slot = slot
+        # A bus end's own state (endpoint()); None in the shared codec, which keeps none.
+        self._tx: list[int] | None = None
+        self._rx: list[int | None] | None = None
+
+    def endpoint(self) -> Codec:
+        """This codec for one end of the bus (one node), with state of its own.
+
+        An E2E counter that no role of the mapping carries is the sender's: each endpoint
+        counts its own, +1 per frame it encodes, as each ECU's E2E library keeps its own
+        protect state. Its decode checks a received frame's own E2E counter as an AUTOSAR
+        E2E receiver does: a step of 1 to ``max_delta_counter`` is in sequence, 0 is a
+        repetition and more a wrong sequence, both a :class:`FrameError` of kind
+        ``"counter"`` (the next frame is judged against the rejected one's counter, so one
+        out-of-sequence frame costs one frame). The first frame of a type, and the first
+        after :meth:`resync`, is taken whatever its counter.
+
+        The codec :func:`load_codec` returns is shared (cached) and keeps no such state: it
+        refuses to encode a frame with an own counter and checks no sequence on decode.
+        """
+        end = copy.copy(self)
+        end._tx = [0] * len(self._by_type)
+        end._rx = [None] * len(self._by_type)
+        return end
+
+    def resync(self) -> None:
+        """Take the next frame of every type whatever its own E2E counter (a receiver after
+        a silence: a new sender may start again from any counter)."""
+        if self._rx is not None:
+            self._rx = [None] * len(self._rx)
+
+    def wire_counter(self, msg: can.Message) -> int | None:
+        """The counter ``msg`` carries as its frame's counter (the role's, or the E2E scheme's
+        own), or None if its frame has none or ``msg`` is not a mapped frame. Not checked."""
+        spec = self._by_key.get((msg.arbitration_id, msg.is_extended_id))
+        if spec is None or spec.counter_index is None or len(msg.data) != spec.length:
+            return None
+        raws = spec.packer.unpack(msg.data)
+        return None if raws is None else raws[spec.counter_index]
 
     # --- lookups (not the hot path) -------------------------------------------------------
 
@@ -409,6 +455,11 @@ class Codec:
     def cycle_time_s(self, frame_type: type) -> float | None:
         """The ``GenMsgCycleTime`` of a frame class in seconds (None for event frames)."""
         return self._spec_of(frame_type).cycle_time_s
+
+    def has_counter(self, frame_type: type = LoadCell) -> bool:
+        """Whether ``frame_type``'s frames carry a counter on the wire: a role's, or an E2E
+        scheme's own (read with :meth:`wire_counter`)."""
+        return self._spec_of(frame_type).counter_index is not None
 
     def counter_modulus(self, frame_type: type = LoadCell) -> int:
         """How many values the frame's counter takes (256 for 8 bits, 15 for E2E profile 1);
@@ -515,8 +566,13 @@ class Codec:
             raws[f.index] = raw
         counter = 0
         if spec.own_counter_index is not None:
-            counter = spec.tx_counter
-            spec.tx_counter = (counter + 1) % spec.own_counter_modulus
+            tx = self._tx
+            if tx is None:
+                raise ProtocolError(
+                    f"{spec.label}: its E2E counter {spec.own_counter_signal} is the sender's "
+                    "own (no role carries it); encode through the sender's codec.endpoint()")
+            counter = tx[spec.slot]
+            tx[spec.slot] = (counter + 1) % spec.own_counter_modulus
             raws[spec.own_counter_index] = counter
         elif spec.counter_index is not None:
             counter = raws[spec.counter_index]
@@ -557,6 +613,11 @@ class Codec:
             raise FrameError(
                 "crc", f"{spec.label}: {problem}; data {bytes(data).hex(' ')}",
                 frame_id=spec.frame_id, frame_name=spec.name)
+        if spec.own_counter_index is not None and self._rx is not None:
+            problem = self._out_of_sequence(spec, counter)
+            if problem is not None:
+                raise FrameError("counter", f"{spec.label}: {problem}",
+                                 frame_id=spec.frame_id, frame_name=spec.name)
         kwargs = dict(spec.defaults) if spec.defaults else {}
         for f in spec.fields:
             raw = raws[f.index]
@@ -581,6 +642,23 @@ class Codec:
                 value = raw
             kwargs[f.name] = value
         return spec.cls(**kwargs)
+
+    def _out_of_sequence(self, spec: _Spec, counter: int) -> str | None:
+        """The E2E receiver's counter check (E2E_P01Check/E2E_P02Check): None if ``counter``
+        follows the last one received by 1 to ``max_delta`` (the first is taken as it is),
+        else why not. The counter is remembered either way."""
+        rx = self._rx
+        last = rx[spec.slot]
+        rx[spec.slot] = counter
+        if last is None:
+            return None
+        delta = (counter - last) % spec.own_counter_modulus
+        if 1 <= delta <= spec.max_delta:
+            return None
+        what = "repeated" if delta == 0 else "wrong sequence"
+        return (f"E2E counter {spec.own_counter_signal} {counter} after {last}: {what} "
+                f"(in sequence: {last} + 1" + (f" to + {spec.max_delta}" if spec.max_delta > 1
+                                               else "") + ")")
 
     # --- error messages (off the hot path) --------------------------------------------------
 

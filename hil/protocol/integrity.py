@@ -186,6 +186,9 @@ class Scheme:
     counter_signal: str | None = None
     #: The number of values the scheme's counter takes (E2E), or None.
     counter_modulus: int | None = None
+    #: E2E: the receiver's MaxDeltaCounter, the largest step between two counters received
+    #: that is still in sequence (1: none may be lost; AUTOSAR's MaxDeltaCounterInit).
+    max_delta_counter: int = 1
 
     def seal(self, frame_id: int, data: bytearray, counter: int) -> None:
         """Write the check bytes of ``data`` (the counter is already packed)."""
@@ -277,7 +280,7 @@ class E2EProfile1(Scheme):
     counter_modulus = 15
 
     def __init__(self, field: Field, data_length: int, data_id: int, data_id_mode: str,
-                 counter_signal: str | None):
+                 counter_signal: str | None, max_delta_counter: int = 1):
         if field.byte_indices and len(field.byte_indices) != 1:
             raise ValueError("an E2E profile 1 CRC is one byte")
         if data_id_mode not in DATA_ID_MODES:
@@ -291,6 +294,7 @@ class E2EProfile1(Scheme):
         self.data_id = data_id
         self.mode = data_id_mode
         self.counter_signal = counter_signal
+        self.max_delta_counter = max_delta_counter
 
     def crc(self, data: bytes | bytearray, counter: int) -> int:
         """The E2E_P01 CRC of ``data`` sent with ``counter``."""
@@ -334,7 +338,7 @@ class E2EProfile2(Scheme):
     counter_modulus = 16
 
     def __init__(self, field: Field, data_length: int, data_ids: Sequence[int],
-                 counter_signal: str | None):
+                 counter_signal: str | None, max_delta_counter: int = 1):
         if len(field.byte_indices) != 1:
             raise ValueError("an E2E profile 2 CRC is one byte")
         if len(data_ids) != 16 or not all(0 <= d <= 0xFF for d in data_ids):
@@ -344,6 +348,7 @@ class E2EProfile2(Scheme):
         self.data_length = data_length
         self.data_ids = tuple(data_ids)
         self.counter_signal = counter_signal
+        self.max_delta_counter = max_delta_counter
 
     def crc(self, data: bytes | bytearray, counter: int) -> int:
         """The E2E_P02 CRC of ``data`` sent with ``counter``."""

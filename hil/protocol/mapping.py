@@ -337,16 +337,23 @@ def _scheme(spec: Any, message, source, where: str, roles: dict[str, BoundRole]
                 counter_signal.name
             if own:
                 owned.append(own)
+            max_delta = spec.pop("max_delta_counter", 1)
+            top = 13 if name == "e2e-p1" else 14  # a step of the whole modulus is a repeat
+            if (not isinstance(max_delta, int) or isinstance(max_delta, bool)
+                    or not 1 <= max_delta <= top):
+                raise _fail(source, f"{where}.max_delta_counter",
+                            f"expected a whole number of 1 to {top}, got {max_delta!r}")
             if name == "e2e-p1":
                 scheme = integrity.E2EProfile1(
                     fld, length, int(spec.pop("data_id", 0)),
-                    spec.pop("data_id_mode", "both"), counter_signal.name)
+                    spec.pop("data_id_mode", "both"), counter_signal.name, max_delta)
             else:
                 data_ids = spec.pop("data_ids", None)
                 if data_ids is None:
                     raise _fail(source, f"{where}.data_ids", "missing: 16 Data IDs, one per "
                                 "counter value")
-                scheme = integrity.E2EProfile2(fld, length, list(data_ids), counter_signal.name)
+                scheme = integrity.E2EProfile2(fld, length, list(data_ids), counter_signal.name,
+                                               max_delta)
     except ValueError as error:
         if isinstance(error, ConfigError):
             raise

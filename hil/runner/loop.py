@@ -226,7 +226,7 @@ class ClosedLoop:
         self.model = model
         self.sensor = sensor
         self.bus = bus
-        self.codec = codec
+        self.codec = codec.endpoint()  # the bench's own end: its E2E counters are its own
         self.deadband_lbf = deadband_lbf
         self.options = options or LoopOptions()
         self.on_frame = on_frame

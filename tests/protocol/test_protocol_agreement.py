@@ -125,21 +125,23 @@ def _frames(codec) -> st.SearchStrategy:
 @settings(max_examples=300)
 @given(data=st.data())
 def test_codec_gives_the_same_bytes_and_frames_as_cantools(dbc, mapping, data):
-    codec = load_codec(dbc, mapping)
-    through_cantools = load_codec(dbc, mapping, force_cantools=True)
+    # Each its own bus end: an E2E counter no role carries starts from 0 in both.
+    codec = load_codec(dbc, mapping).endpoint()
+    through_cantools = load_codec(dbc, mapping, force_cantools=True).endpoint()
     frame = data.draw(_frames(codec))
-    # An E2E counter the codec owns advances per encode: both codecs start from the same one.
-    spec, other = codec._spec_of(type(frame)), through_cantools._spec_of(type(frame))
-    other.tx_counter = spec.tx_counter
+    spec = codec._spec_of(type(frame))
     ours, theirs = codec.encode(frame), through_cantools.encode(frame)
     assert bytes(ours.data) == bytes(theirs.data)
     assert (ours.arbitration_id, ours.is_extended_id, ours.is_fd) == (
         theirs.arbitration_id, theirs.is_extended_id, theirs.is_fd)
-    assert codec.decode(ours) == through_cantools.decode(ours)
+    # Decoded by the shared codecs, which keep no receive state (one frame read three times).
+    shared, shared_cantools = load_codec(dbc, mapping), load_codec(dbc, mapping,
+                                                                    force_cantools=True)
+    assert shared.decode(ours) == shared_cantools.decode(ours)
     # And cantools reads what the codec wrote as the same physical values.
     message = codec.message(type(frame))
     decoded = message.decode(bytes(ours.data), decode_choices=False)
-    back = codec.decode(ours)
+    back = shared.decode(ours)
     for f in spec.fields:
         if f.kind in ("float",):
             lbf = decoded[f.signal] * (f.scale / message.get_signal_by_name(f.signal).scale)

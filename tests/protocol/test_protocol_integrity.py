@@ -135,9 +135,11 @@ def test_e2e_mapping_sends_the_counter_and_checks_the_crc():
     assert msg.is_fd and msg.is_extended_id and len(msg.data) == 16
     plain = PRESETS["crc-8/gsm-a"]
     assert msg.data[2] == plain(b"\x34\x12" + bytes(msg.data[:2]) + bytes(msg.data[3:]))
-    # The valve frame's E2E P02 counter is the codec's own: it steps per frame, 0..15.
-    frames = [codec.encode(ValveCmd(fill=False, vent=True, estimate_lbf=0.0)) for _ in range(17)]
-    assert all(codec.decode(m).vent for m in frames)  # each passes its own E2E check
+    # The valve frame's E2E P02 counter is the sender's own: it steps per frame, 0..15.
+    sender, receiver = codec.endpoint(), codec.endpoint()
+    frames = [sender.encode(ValveCmd(fill=False, vent=True, estimate_lbf=0.0))
+              for _ in range(17)]
+    assert all(receiver.decode(m).vent for m in frames)  # each passes its E2E checks
     counters = [m.data[1] & 0x0F for m in frames]
     assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters))
     classic = can.Message(arbitration_id=msg.arbitration_id, is_extended_id=True,
