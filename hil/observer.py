@@ -108,7 +108,12 @@ class BusObserver(can.Listener):
         # Frames told by (ID, extended), counters wrapping where the mapping's signal does.
         self._ids = {self.codec.frame_key(t): t for t in (Setpoint, LoadCell, ValveCmd,
                                                           ControllerStatus) if self.codec.has(t)}
-        self._modulus = self.codec.counter_modulus(LoadCell)
+        # The LoadCell's counter: its role's, else an E2E scheme's own (read off the wire),
+        # else none: then every frame continues the sequence (nothing on the bus tells a second
+        # sender, and bus.foreign_frames is not judged) and replies pair by arrival.
+        self._counter_role = self.codec.has(LoadCell, "counter")
+        self._has_counter = self.codec.has_counter(LoadCell)
+        self._modulus = self.codec.counter_modulus(LoadCell) if self._has_counter else 1
         self._t0: float | None = None
         self._t_last = 0.0
         self._setpoint: tuple[float, float] | None = None
@@ -187,7 +192,11 @@ class BusObserver(can.Listener):
             return
         if isinstance(frame, LoadCell):
             self.bench_frames += 1
-            self._on_loadcell(frame, t_s)
+            if self._counter_role or not self._has_counter:
+                counter = frame.counter if self._counter_role else 0
+            else:
+                counter = self.codec.wire_counter(msg)
+            self._on_loadcell(frame, counter, t_s)
         elif isinstance(frame, Setpoint):
             self.bench_frames += 1
             self._setpoint = (frame.setpoint_lbf, frame.deadband_lbf)
@@ -260,14 +269,14 @@ class BusObserver(can.Listener):
             return False  # the old sequence stopped: this is the sender now
         return True
 
-    def _on_loadcell(self, frame: LoadCell, t_s: float) -> None:
-        if self._out_of_sequence(frame.counter, t_s):
+    def _on_loadcell(self, frame: LoadCell, counter: int, t_s: float) -> None:
+        if self._has_counter and self._out_of_sequence(counter, t_s):
             # Not the bench's sequence: counted, and kept out of the pairing and the schedule,
             # so the sender the loop is judged by stays the one it was.
             self.pairing.foreign("LoadCell")
             return
         self.pairing.expire()  # the frame before this one had its chance
-        sched = self._schedule_error(frame.counter, t_s)
+        sched = self._schedule_error(counter, t_s)
         if self._setpoint is None:
             self.before_setpoint += 1
             return
@@ -281,7 +290,7 @@ class BusObserver(can.Listener):
             off_bottom=False, wet_weight_lbf=nan, cylinder_air_kg=nan,
             air_per_buoyancy_kg_per_lbf=nan, latency_s=nan, schedule_error_s=sched,
             sensor_fault=frame.sensor_fault)
-        self.pairing.sent(frame.counter, row, sent_s=t_s)
+        self.pairing.sent(counter, row, sent_s=t_s)
 
     def _on_valvecmd(self, frame: ValveCmd, t_s: float) -> None:
         fill, vent = frame.fill, frame.vent
@@ -309,7 +318,7 @@ class BusObserver(can.Listener):
         """The record so far (rows of LoadCell frames with a Setpoint known), with the checks
         the mapping's protocol leaves unjudged (:func:`hil.protocol.contract.unjudged_checks`)."""
         record = self.builder.build(None)
-        record.not_judged = unjudged_checks(self.codec)
+        record.not_judged = unjudged_checks(self.codec, bystander=True)
         return record
 
     def elapsed_s(self) -> float:

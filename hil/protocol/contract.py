@@ -8,7 +8,7 @@ a run in which nothing could be judged is inconclusive, never a pass.
 
 from __future__ import annotations
 
-from hil.protocol.frames import ControllerStatus, ValveCmd
+from hil.protocol.frames import ControllerStatus, LoadCell, ValveCmd
 
 _REPLY_CHECKS = ("timing.response_latency_p99_ms", "timing.missed_replies",
                  "timing.counter_mismatches")
@@ -17,9 +17,11 @@ _ESTIMATE_CHECKS = ("estimate.max_overshoot_lbf", "estimate.max_settling_time_s"
                     "estimate.limit_cycle_segments")
 
 
-def unjudged_checks(codec) -> dict[str, str]:
+def unjudged_checks(codec, *, bystander: bool = False) -> dict[str, str]:
     """Check name -> why it cannot be judged over ``codec``'s mapping (empty for the DBC's own
-    full protocol)."""
+    full protocol). ``bystander``: judged from the bus alone (``hil watch``, ``hil check LOG``),
+    which knows no frame the bench sent and tells a second LoadCell sender only by its
+    counter."""
     out: dict[str, str] = {}
     where = codec.mapping_path.name if codec.mapping_path else "the mapping"
     contract = codec.reply_contract
@@ -31,6 +33,10 @@ def unjudged_checks(codec) -> dict[str, str]:
         out["timing.counter_mismatches"] = (
             f"{where}: the reply contract is any: the controller echoes no counter, so a reply "
             "is the first ValveCmd in the period")
+    if bystander and not codec.has_counter(LoadCell):
+        out["bus.foreign_frames"] = (
+            f"{where}: the LoadCell carries no counter (loadcell.counter): from the bus "
+            "alone a second LoadCell sender cannot be told from the bench")
     if not codec.has(ControllerStatus):
         out["timing.heartbeat_period_max_s"] = (
             f"{where}: no heartbeat (status) message is mapped")
