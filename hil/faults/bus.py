@@ -114,6 +114,34 @@ _NO_ERROR_FRAMES = {
 }
 
 
+#: Kinds that write the LoadCell counter (a role the bench sets), and kinds whose point is a
+#: counter the controller sees repeat or go back (any counter on the wire, an E2E one too).
+COUNTER_WRITING_KINDS = frozenset({"bus.counter_freeze", "bus.counter_skip"})
+COUNTER_READING_KINDS = frozenset({"bus.duplicate", "bus.reorder"})
+
+
+def check_protocol(schedule: FaultSchedule, codec: Codec) -> None:
+    """Refuse, before the bus opens, a bus fault the protocol gives nothing to act on: a
+    counter fault where the LoadCell has no counter the bench writes, a copy or a swap where
+    it has no counter at all (a controller cannot tell a copy from a new frame, so nothing
+    would be rejected and nothing judged; played, it would fail a controller for what the
+    protocol lacks)."""
+    where = codec.mapping_path.name if codec.mapping_path else "the mapping"
+    for window in schedule:
+        if window.kind in COUNTER_WRITING_KINDS and not codec.has(LoadCell, "counter"):
+            why = ("the LoadCell's counter is the E2E scheme's own (no loadcell.counter "
+                   "role), which the bench does not write" if codec.has_counter(LoadCell) else
+                   "the LoadCell carries no counter (no loadcell.counter), so there is none "
+                   "to change")
+            raise ConfigError(f"cannot be played over {where}: {why}",
+                              source=f"fault {window.spec()}")
+        if window.kind in COUNTER_READING_KINDS and not codec.has_counter(LoadCell):
+            raise ConfigError(
+                f"cannot be played over {where}: the LoadCell carries no counter "
+                "(loadcell.counter), so a controller cannot tell a copied or swapped frame "
+                "from a new one", source=f"fault {window.spec()}")
+
+
 def check_playable(schedule: FaultSchedule, bus_interface: str | None) -> None:
     """Refuse, before the bus opens, a bus fault the bus cannot play (``bus.error_frames`` on an
     interface that cannot send them). ``bus_interface`` is the spec's interface name (``None``:
@@ -152,6 +180,7 @@ class FaultBus(can.BusABC):
         self.on_time = on_time
         self.controller_faults = None  # the controller seam's player, when it has windows
         self.windows: tuple[FaultWindow, ...] = tuple(schedule.of("bus.").windows)
+        check_protocol(schedule.of("bus."), codec)
         self.codec = codec
         self.fast = fast
         self.log = log
@@ -159,6 +188,7 @@ class FaultBus(can.BusABC):
         self._loadcell_id = codec.frame_id(LoadCell)
         self._valvecmd_id = codec.frame_id(ValveCmd)
         self._modulus = codec.counter_modulus(LoadCell)  # the mapping's counter width
+        self._has_counter = codec.has_counter(LoadCell)
         self._rng = np.random.default_rng([int(seed), 9])  # issue 9: its own stream
         self._seen: Counter = Counter()  # LoadCell frames per window, for every_n
         self._frozen: dict[int, int] = {}  # counter_freeze: window index -> frozen counter
@@ -309,18 +339,21 @@ class FaultBus(can.BusABC):
         last accepted one (it then takes any counter). A trip is known by its Mode WATCHDOG
         ValveCmd; what came in is read first, so that a close already on its way counts."""
         try:
-            frame = self.codec.decode(msg)
+            self.codec.decode(msg)
         except FrameError:
             return None
+        if not self._has_counter:
+            return 0  # nothing to be out of sequence: well formed is valid (the loop's 0)
+        counter = self.codec.wire_counter(msg)  # the role's or an E2E scheme's own
         last = self._last_seen
-        self._last_seen = frame.counter
-        if last is None or frame.counter == (last + 1) % self._modulus:
+        self._last_seen = counter
+        if last is None or counter == (last + 1) % self._modulus:
             self._tripped = False
-            return frame.counter
+            return counter
         self._take_waiting()
         ok = self._tripped
         self._tripped = False
-        return frame.counter if ok else None
+        return counter if ok else None
 
     def _take_waiting(self) -> None:
         """Read what the bus holds now into the inbox :meth:`recv` hands out first."""
@@ -510,10 +543,11 @@ def _copy(msg: can.Message, data: bytes | None = None) -> can.Message:
 
 
 def check_seams(schedule: FaultSchedule, bus_spec: str | None, controller: str, *,
-                fast: bool) -> None:
+                fast: bool, codec: Codec | None = None) -> None:
     """Refuse, before the bus opens, a bus or controller fault this run cannot play: a kind
     that needs real time in ``--fast``, error frames on an interface that cannot send them, a
-    controller fault on a controller the bench cannot signal."""
+    controller fault on a controller the bench cannot signal, and (with the run's ``codec``) a
+    counter fault its protocol has no counter for (:func:`check_protocol`)."""
     from hil.bus.open import parse_bus_spec
     from hil.faults.catalogue import catalogue
     from hil.faults.controller import check_controller_faults
@@ -526,6 +560,8 @@ def check_seams(schedule: FaultSchedule, bus_spec: str | None, controller: str, 
     interface = (None if bus_spec is None else "slcan" if bus_spec == "slcan-pty"
                  else parse_bus_spec(bus_spec).interface)
     check_playable(schedule.of("bus."), interface)
+    if codec is not None:
+        check_protocol(schedule.of("bus."), codec)
     check_controller_faults(schedule, bus_spec, controller)
 
 

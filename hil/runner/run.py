@@ -229,7 +229,7 @@ def run_bench(
     if options.bus not in (None, SLCAN_PTY):
         parse_bus_spec(options.bus)
     if faults:
-        check_seams(faults, options.bus, options.controller, fast=options.fast)
+        check_seams(faults, options.bus, options.controller, fast=options.fast, codec=codec)
     if not 0 <= options.controller_latency_s <= 1.0:
         raise ConfigError(f"got {options.controller_latency_s * 1e3:g} ms; expected 0 to 1000 ms",
                           field="--latency-ms")
