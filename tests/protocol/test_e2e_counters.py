@@ -163,3 +163,19 @@ def test_the_bench_rejects_a_valvecmd_whose_e2e_counter_repeats():
     assert result.check("timing.missed_replies").value == node.repeated
     assert result.verdict.value == "fail"
     assert result.report["bus"]["rejected"]["counter"] == node.repeated
+
+
+def test_a_run_with_own_e2e_counters_both_ways_rejects_nothing(tmp_path):
+    # The bench's LoadCell (E2E P01) and the stub's ValveCmd (E2E P02) each count their own
+    # counter on their own node: the stub's thread and the bench share the cached codec.
+    opts = own_counter_mapping(tmp_path)
+    result = run_bench(RunOptions(scenario="paper-step", controller="ma", deadband_lbf=5.0,
+                                  duration_s=20, out_dir=tmp_path / "run", **opts))
+    assert result.loop.rejected.total() == 0, result.loop.rejected
+    assert result.check("timing.missed_replies").value == 0
+    # A bystander reads the LoadCell's own counter off the wire: it can judge foreign frames.
+    from hil.observer import observe_log
+
+    observer = observe_log(tmp_path / "run" / "bus.blf", load_codec(opts["dbc"], opts["mapping"]))
+    assert "bus.foreign_frames" not in observer.record().not_judged
+    assert observer.pairing.answered == 200 and not observer.record().foreign_frames
