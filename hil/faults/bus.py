@@ -185,10 +185,12 @@ class FaultBus(can.BusABC):
         self.fast = fast
         self.log = log
         self.counts: Counter = Counter()
-        self._loadcell_id = codec.frame_id(LoadCell)
-        self._valvecmd_id = codec.frame_id(ValveCmd)
+        # Told by (ID, extended), as the mapping's DBC gives them (29-bit IDs too).
+        self._loadcell_key = codec.frame_key(LoadCell)
+        self._valvecmd_key = codec.frame_key(ValveCmd)
         self._modulus = codec.counter_modulus(LoadCell)  # the mapping's counter width
         self._has_counter = codec.has_counter(LoadCell)
+        self._max_step = codec.counter_max_delta(LoadCell)  # an own E2E counter's
         self._rng = np.random.default_rng([int(seed), 9])  # issue 9: its own stream
         self._seen: Counter = Counter()  # LoadCell frames per window, for every_n
         self._frozen: dict[int, int] = {}  # counter_freeze: window index -> frozen counter
@@ -247,7 +249,7 @@ class FaultBus(can.BusABC):
         self._release_delayed()
         if self.fast:
             self._babble_fast(t)
-        if msg.arbitration_id != self._loadcell_id or msg.is_extended_id:
+        if (msg.arbitration_id, msg.is_extended_id) != self._loadcell_key:
             self._out(msg, t, timeout, loops=True)
             return
         out: list[can.Message] = [msg]
@@ -334,8 +336,9 @@ class FaultBus(can.BusABC):
     def _accepts(self, msg: can.Message, t_s: float) -> int | None:
         """The counter of the LoadCell ``msg`` going out now if a controller keeping the
         contract (docs/protocol.md) accepts it, else None. It does if the frame is well formed
-        and its counter follows the last well-formed one (a stale or skipped counter is
-        rejected and resynchronised on), or if the controller tripped its watchdog since it
+        and its counter follows the last well-formed one (by one; an own E2E counter by up to
+        its ``max_delta_counter``; a stale or skipped counter is rejected and resynchronised
+        on), or if the controller tripped its watchdog since it
         last accepted one (it then takes any counter). A trip is known by its Mode WATCHDOG
         ValveCmd; what came in is read first, so that a close already on its way counts."""
         try:
@@ -347,7 +350,7 @@ class FaultBus(can.BusABC):
         counter = self.codec.wire_counter(msg)  # the role's or an E2E scheme's own
         last = self._last_seen
         self._last_seen = counter
-        if last is None or counter == (last + 1) % self._modulus:
+        if last is None or 1 <= (counter - last) % self._modulus <= self._max_step:
             self._tripped = False
             return counter
         self._take_waiting()
@@ -377,7 +380,7 @@ class FaultBus(can.BusABC):
                 if not self._own[key]:
                     del self._own[key]
                 return False
-        if msg.arbitration_id == self._valvecmd_id and not msg.is_extended_id:
+        if (msg.arbitration_id, msg.is_extended_id) == self._valvecmd_key:
             if self._reply_lost():
                 return False
             try:
@@ -535,9 +538,11 @@ def _babble_frame(w: FaultWindow) -> can.Message:
 
 
 def _copy(msg: can.Message, data: bytes | None = None) -> can.Message:
+    # A CAN FD frame stays one (a classic copy of it would be a length error, not the fault).
     return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
                        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                        is_error_frame=msg.is_error_frame, is_rx=msg.is_rx,
+                       is_fd=msg.is_fd, bitrate_switch=msg.bitrate_switch,
                        data=msg.data if data is None else data,
                        dlc=len(msg.data) if data is None else len(data))
 

@@ -461,6 +461,13 @@ class Codec:
         scheme's own (read with :meth:`wire_counter`)."""
         return self._spec_of(frame_type).counter_index is not None
 
+    def counter_max_delta(self, frame_type: type = LoadCell) -> int:
+        """The longest step between two counters a receiver keeping the contract takes: the
+        E2E scheme's ``max_delta_counter`` for a counter the scheme owns (an endpoint checks
+        it), else 1 (a role's counter: docs/protocol.md, rule 4)."""
+        spec = self._spec_of(frame_type)
+        return spec.max_delta if spec.own_counter_index is not None else 1
+
     def counter_modulus(self, frame_type: type = LoadCell) -> int:
         """How many values the frame's counter takes (256 for 8 bits, 15 for E2E profile 1);
         1 when the frame has no counter."""
