@@ -37,7 +37,7 @@ from hil.errors import ConfigError
 from hil.faults import FaultSchedule, FaultWindow, parse_fault
 from hil.runner.controller import LINKS
 from hil.runner.loop import CONTROLLER_LATENCY_S, ClosedLoop
-from hil.runner.run import RunOptions, RunResult, run_bench
+from hil.runner.run import RunOptions, RunResult, run_unstalled
 from hil.scenarios import known_scenarios
 
 
@@ -311,8 +311,8 @@ def _run(args: argparse.Namespace) -> int:
         highlight=False)
     with stop_on_signals(stop) as received:
         try:
-            result = run_bench(options, stop=stop, on_loop=view.attach,
-                               on_scheduling=lambda notes: warn_scheduling(console, notes))
+            result = run_unstalled(options, stop=stop, on_loop=view.attach,
+                                   on_scheduling=lambda notes: warn_scheduling(console, notes))
         except BaseException:
             for folder in made:  # a setup error leaves no empty folder of ours behind
                 with contextlib.suppress(OSError):
@@ -320,6 +320,10 @@ def _run(args: argparse.Namespace) -> int:
             raise
         finally:
             view.close()
+        if result.report.get("stalled_runs"):
+            console.print(f"hil run: the host stalled {result.report['stalled_runs']} run(s) "
+                          "before this one past timing.loadcell_gap_max_s (the stub's watchdog "
+                          "may have closed for it); the files are this run's", highlight=False)
         print_result(console, result)
         if result.write_error is not None:
             print(f"hil run: error: {result.write_error}; verdict {result.verdict.value}",

@@ -36,7 +36,7 @@ from hil.pytest_plugin.player import HilLink
 from hil.pytest_plugin.result import CheckedMeasurement, HilResult, checks_of, limit_from
 from hil.pytest_plugin.session import HilSession, get_session, safe_component
 from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus
-from hil.runner.run import RunOptions, prepare, run_bench
+from hil.runner.run import RunOptions, prepare, run_unstalled
 from hil.scenarios import Scenario, load_scenario
 
 #: RunOptions a test may pass to ``hil_run`` besides the named arguments; the clock, the bus,
@@ -156,7 +156,7 @@ def hil_run(request: pytest.FixtureRequest) -> Callable[..., HilResult]:
             out_dir=out_dir, bus_kwargs=session.bus_kwargs_for(base.bus),
             stub_start_timeout_s=session.options.stub_start_timeout_s)
         with _bench(session, item, opts.bus, kind), _dashboard(request.config, session) as on_loop:
-            raw = run_bench(opts, on_loop=on_loop, on_scheduling=_warn_scheduling)
+            raw = run_unstalled(opts, on_loop=on_loop, on_scheduling=_warn_scheduling)
         clock = "fast clock" if opts.fast else "real time"
         description = (f"hil run {loaded.name} (controller {kind}, deadband ±{deadband:g} lbf, "
                        f"seed {run_seed}, {clock}, bus {raw.report['bus']['spec']})")

@@ -246,6 +246,51 @@ def run_bench(
                     on_loop, faults, link, on_scheduling)
 
 
+#: A fast run the host stalled (its LoadCells gapped past ``timing.loadcell_gap_max_s``'s
+#: limit, so the controller's watchdog may have closed for it: inconclusive) is run again by
+#: :func:`run_unstalled`, at most this many more times.
+STALL_RERUNS = 2
+
+
+def stalled(result: RunResult) -> bool:
+    """The run is inconclusive because the host stalled it between two LoadCells."""
+    return (result.verdict is Verdict.INCONCLUSIVE
+            and result.check("timing.loadcell_gap_max_s").outcome is Outcome.FAIL)
+
+
+def run_unstalled(options: RunOptions, **kwargs: Any) -> RunResult:
+    """:func:`run_bench`, run again while a fast run comes back :func:`stalled`.
+
+    On the simulated clock a run is reproducible (its seed decides everything but the wall
+    clock), so a run the host left alone judges what a stalled one could not; the result says
+    how many runs it took (``report["stalled_runs"]``, the same folder holds the last). A run
+    stalled every time stays inconclusive; real time is never run again (its bus and its
+    controller's state are not the run's to replay)."""
+    stalls = 0
+    while True:
+        result = run_bench(options, **kwargs)
+        if not (options.fast and stalled(result)) or stalls == STALL_RERUNS:
+            break
+        stalls += 1
+    if stalls:
+        result.report["stalled_runs"] = stalls
+    if stalls and options.out_dir is not None:
+        _note_stalled_runs(Path(options.out_dir) / "report.json", stalls)
+    return result
+
+
+def _note_stalled_runs(report_path: Path, stalls: int) -> None:
+    """Say in the last run's report.json how many runs before it the host stalled."""
+    import json
+
+    from hil.runner.recorder import write_json_atomically
+
+    with contextlib.suppress(OSError, ValueError):
+        document = json.loads(report_path.read_text())
+        document["stalled_runs"] = stalls
+        write_json_atomically(report_path, document)
+
+
 def _run(
     options: RunOptions,
     scenario: Scenario,

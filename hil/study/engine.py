@@ -42,7 +42,7 @@ from hil.study.seeds import Draw
 
 #: Checks whose value is the host's wall-clock time even on the simulated clock: the stub's
 #: reply latency as this machine delivered it. Left out when two runs of a case are compared.
-WALL_CLOCK_CHECKS = frozenset({"timing.response_latency_p99_ms"})
+WALL_CLOCK_CHECKS = frozenset({"timing.response_latency_p99_ms", "timing.loadcell_gap_max_s"})
 
 
 @dataclass(frozen=True)
@@ -134,10 +134,10 @@ def execute_case(case: StudyCase, stop: Any = None) -> CaseResult:
     error the case's parameters cause (a cylinder below ambient at that depth) is the
     verdict ``error``, never a pass.
     """
-    from hil.runner.run import run_bench
+    from hil.runner.run import run_unstalled
 
     try:
-        result = run_bench(case_options(case), stop=stop)
+        result = run_unstalled(case_options(case), stop=stop)
     except HilError as error:
         return CaseResult(case, "error", error=str(error))
     values = {m.name: (m.value if math.isfinite(m.value) else None)

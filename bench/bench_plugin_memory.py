@@ -1,0 +1,101 @@
+"""Memory of a pytest session through the ``vbs_hil`` plugin: RSS growth over many ``hil_run``s.
+
+Issue 12's target: memory flat in the number of runs a process makes, 200 runs through the
+pytest plugin in one session growing at most 5 MB. This writes a throwaway test file of
+``--runs`` tests, each one ``hil_run`` of the paper's scenario cut to ``--duration`` seconds
+(fast clock, the KF stub, files kept in each test's tmp_path as the plugin does), and a
+``conftest.py`` whose ``pytest_runtest_logfinish`` hook writes the session process's RSS after
+every test. It runs that session in a child process (``python -m pytest``) and reports RSS after
+``--warmup`` tests (imports, caches, the allocator's arenas), at the end, and the growth between.
+
+Usage: ``.venv/bin/python bench/bench_plugin_memory.py [--runs 200] [--duration 60]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import textwrap
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+TEST_FILE = """
+import pytest
+
+
+@pytest.mark.parametrize("seed", range({runs}))
+def test_run(hil_run, seed):
+    result = hil_run("paper-step", controller="kf", deadband_lbf=2.5, seed=seed,
+                     duration_s={duration})
+    assert result.verdict.value in ("pass", "fail"), result.summary()
+"""
+
+CONFTEST = """
+import os
+
+_OUT = {out!r}
+
+
+def pytest_runtest_logfinish(nodeid, location):
+    with open("/proc/self/statm") as handle:
+        pages = int(handle.read().split()[1])
+    with open(_OUT, "a") as handle:
+        handle.write(f"{{pages * os.sysconf('SC_PAGE_SIZE') / 1048576:.3f}}\\n")
+"""
+
+
+def session(runs: int, duration_s: float, warmup: int) -> dict:
+    """One pytest session of ``runs`` hil_run tests; RSS after each test, MB."""
+    with tempfile.TemporaryDirectory(prefix="bench-plugin-") as tmp:
+        folder = Path(tmp)
+        rss_file = folder / "rss.txt"
+        (folder / "test_many_runs.py").write_text(
+            textwrap.dedent(TEST_FILE.format(runs=runs, duration=duration_s)))
+        (folder / "conftest.py").write_text(textwrap.dedent(CONFTEST.format(out=str(rss_file))))
+        done = subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
+             "--basetemp", str(folder / "base"), str(folder / "test_many_runs.py")],
+            cwd=folder, capture_output=True, text=True)
+        rss = [float(line) for line in rss_file.read_text().split()] if rss_file.exists() else []
+    if done.returncode != 0 or len(rss) != runs:
+        raise SystemExit(f"the session failed (exit {done.returncode}, {len(rss)} of {runs} "
+                         f"tests):\n{done.stdout[-3000:]}\n{done.stderr[-2000:]}")
+    after_warmup = rss[warmup - 1]
+    return {"runs": runs, "duration_s": duration_s, "warmup": warmup,
+            "rss_after_warmup_mb": after_warmup, "rss_end_mb": rss[-1],
+            "rss_max_mb": max(rss), "growth_mb": rss[-1] - after_warmup,
+            "growth_max_mb": max(rss[warmup:]) - after_warmup if runs > warmup else 0.0}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=200)
+    parser.add_argument("--duration", type=float, default=60.0,
+                        help="simulated seconds of each run (default 60)")
+    parser.add_argument("--warmup", type=int, default=10)
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = parser.parse_args()
+    if not 0 < args.warmup < args.runs:
+        parser.error("expected 0 < --warmup < --runs")
+    from machine import describe
+
+    figures = session(args.runs, args.duration, args.warmup)
+    if args.json:
+        print(json.dumps({"machine": describe(), **figures}, indent=2))
+        return 0
+    print(describe())
+    print(f"{figures['runs']} hil_run tests of {figures['duration_s']:g} s simulated in one "
+          f"pytest session: RSS {figures['rss_after_warmup_mb']:.1f} MB after "
+          f"{figures['warmup']}, {figures['rss_end_mb']:.1f} MB at the end (max "
+          f"{figures['rss_max_mb']:.1f}): growth {figures['growth_mb']:+.2f} MB "
+          f"(target <= 5 MB: {'met' if figures['growth_mb'] <= 5 else 'NOT met'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
