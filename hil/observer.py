@@ -23,6 +23,7 @@ from pathlib import Path
 
 import can
 
+from hil.bus.drops import DropCounter
 from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
@@ -127,6 +128,30 @@ class BusObserver(can.Listener):
         #: Why this observer stopped receiving (a bus that stayed broken, a listener that
         #: failed), or None: a watch that stopped receiving is never a pass.
         self.receiver_failed: str | None = None
+        self._drops: DropCounter | None = None
+        self._dropped_at_close: int | None = None
+
+    # -- what the receiver lost ------------------------------------------------------------------
+
+    def count_drops(self, bus: can.BusABC) -> None:
+        """Count the frames the kernel drops from ``bus``'s receive socket from now on: frames
+        this observer never sees (:mod:`hil.bus.drops`). Call :meth:`close_drops` before the
+        bus is shut down."""
+        self._drops = DropCounter(bus)
+
+    def close_drops(self) -> None:
+        """Read the drop count a last time (the bus is about to be shut down)."""
+        if self._drops is not None:
+            self._dropped_at_close = self._drops.read()
+            self._drops = None
+
+    @property
+    def receive_dropped(self) -> int | None:
+        """Frames the receiver's socket dropped unread so far; None where the bus cannot tell
+        (or no bus was given to :meth:`count_drops`: a bus log)."""
+        if self._drops is not None:
+            return self._drops.read()
+        return self._dropped_at_close
 
     # -- feeding -------------------------------------------------------------------------------
 

@@ -50,6 +50,8 @@ class RecordedRun:
         record: the rebuilt record.
         limits: the limit overrides the run was judged with.
         rejected: rejected frames by kind (``bus.rejected_frames``).
+        receive_dropped: frames the receiver's socket dropped (``bus.receive_dropped_frames``),
+            None where the run's bus could not tell or its report does not say.
         aborted: the run was cut short.
         incomplete: the record does not cover its scenario (the run did not finish, or its
             trace is shorter than the scenario): the verdict is then ``incomplete``.
@@ -63,6 +65,7 @@ class RecordedRun:
     record: RunRecord
     limits: dict[str, float] = field(default_factory=dict)
     rejected: dict[str, int] = field(default_factory=dict)
+    receive_dropped: int | None = None
     aborted: bool = False
     incomplete: bool = False
     has_true_force: bool = True
@@ -77,6 +80,7 @@ class RecordedRun:
         if self.incomplete and not self.record.samples:
             return [], verdict([], incomplete=True)  # killed before its first sample
         measurements = judge_record(self.record, self.limits, rejected=self.rejected,
+                                    receive_dropped=self.receive_dropped,
                                     has_true_force=self.has_true_force,
                                     unjudged=self.unjudged)
         return measurements, verdict(measurements, aborted=self.aborted,
@@ -88,6 +92,7 @@ def judge_record(
     limits: Mapping[str, float] | None = None,
     *,
     rejected: Mapping[str, int] | None = None,
+    receive_dropped: int | None = None,
     has_true_force: bool = True,
     unjudged: Mapping[str, str] | None = None,
 ) -> list[Measurement]:
@@ -97,7 +102,8 @@ def judge_record(
     returned unjudged (outcome INFO, value NaN) with the reason as their detail, so a table shows
     every check and says why some are missing; so are the checks named in ``unjudged``.
     """
-    measurements = evaluate(record, limits, rejected=dict(rejected or {}))
+    measurements = evaluate(record, limits, rejected=dict(rejected or {}),
+                            receive_dropped=receive_dropped)
     unjudged = dict(unjudged or {})
     if has_true_force and not unjudged:
         return measurements
@@ -288,6 +294,8 @@ def check_report_types(report: Any, source: str) -> None:
         _expect(bus["rejected"], dict, "a JSON object of kind: count", "bus.rejected", source)
         for kind, count in bus["rejected"].items():
             _expect(count, int, "a whole number", f"bus.rejected.{kind}", source)
+    if bus.get("receive_dropped") is not None:
+        _expect(bus["receive_dropped"], int, "a whole number", "bus.receive_dropped", source)
     section = report.get("record")
     if section is not None:
         try:
@@ -497,6 +505,8 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
         source=folder, record=record,
         limits=dict(section.get("limits") or (report or {}).get("limits") or {}),
         rejected=dict(((report or {}).get("bus") or {}).get("rejected") or {}),
+        # The run's own count: `hil check` of a run whose receiver dropped frames must not pass.
+        receive_dropped=((report or {}).get("bus") or {}).get("receive_dropped"),
         aborted=aborted, incomplete=incomplete, report=report, bus_log=log,
         notes=notes)
 

@@ -15,7 +15,11 @@ a false pass. With TTL 1 the frames also leave the host on the interface the gro
   python-can's configuration gives ``hop_limit``; a TTL 0 datagram is looped back to this host's
   members and never transmitted;
 - has ``IP_MULTICAST_LOOP`` on, so processes of this host hear each other (and the sender
-  itself, as python-can's own socket does).
+  itself, as python-can's own socket does);
+- asks for a receive queue of :data:`RECEIVE_BUFFER_BYTES` (``SO_RCVBUF``; Linux grants at most
+  ``net.core.rmem_max`` and doubles it), where Linux's default (208 KiB) holds 256 frames, 32 ms
+  of a flooded bus: a receiver that falls behind for longer loses frames (counted, never
+  silently: :mod:`hil.bus.drops`).
 
 python-can's socket lives in ``bus._multicast._socket`` (python-can 4.x); if that is not where
 it is, the bus is refused rather than used unisolated.
@@ -49,6 +53,10 @@ IP_MULTICAST_ALL = getattr(socket, "IP_MULTICAST_ALL", 49)
 IPV6_MULTICAST_ALL = getattr(socket, "IPV6_MULTICAST_ALL", 29)
 
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+
+#: The receive queue asked for: 8 MiB. With ``net.core.rmem_max`` at 4 MiB (this VM) the kernel
+#: grants 8 MiB of accounting, about 10,000 queued frames, 1.2 s of an 8,000 frames/s bus.
+RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024
 
 
 def host_only_by_default(label: str, config: dict[str, Any], kwargs: dict[str, Any]) -> None:
@@ -104,6 +112,8 @@ def _group_socket(
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         if hasattr(socket, "SO_REUSEPORT"):
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        # Capped at net.core.rmem_max without a word: what was granted is SO_RCVBUF's value.
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
         if timestamps:  # python-can's recv expects exactly the ancillary data it asked for
             sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
         group_bytes = socket.inet_pton(family, group)

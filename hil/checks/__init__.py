@@ -42,6 +42,7 @@ __all__ = [
     "BENCH_SELF_CHECK",
     "BENCH_SELF_CHECKS",
     "DEFAULT_LIMITS",
+    "RECEIVE_DROPPED_CHECK",
     "RUN_DEADBAND",
     "SPECS",
     "CheckSpec",
@@ -79,6 +80,9 @@ SETTLING, RECOVERY = "stability.max_settling_time_s", "faults.recovery_s"
 #: Every check that judges the bench rather than the controller: its schedule, and replies
 #: missed in windows it was late for (a host stall). Any of them failed: inconclusive.
 BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late"})
+#: Frames the receiver's socket dropped: the record is incomplete, whoever it would blame, so
+#: the verdict is inconclusive whatever else failed (a missed reply may be one of them).
+RECEIVE_DROPPED_CHECK = "bus.receive_dropped_frames"
 #: The controller's failures that already leave the bench's late windows out: they stand even
 #: when some windows were the bench's.
 CONTROLLER_OWN_FAILURES = frozenset({"timing.missed_replies", "controller.failures"})
@@ -124,9 +128,12 @@ def evaluate(
     limits: Mapping[str, float] | None = None,
     *,
     rejected: Mapping[str, int] | None = None,
+    receive_dropped: int | None = None,
 ) -> list[Measurement]:
     """Every check of ``record``, judged by the default limits with ``limits`` applied; with
-    ``rejected`` (frames the bench rejected, by kind) also ``bus.rejected_frames``."""
+    ``rejected`` (frames the bench rejected, by kind) also ``bus.rejected_frames``; with
+    ``receive_dropped`` (frames the receiver's socket dropped, where the bus can tell:
+    :mod:`hil.bus.drops`) also ``bus.receive_dropped_frames``."""
     deadband = float(np.max(record.deadband_lbf)) if record.samples else math.inf
     limits = dict(limits or {})
     if SETTLING in limits and RECOVERY not in limits:
@@ -145,6 +152,8 @@ def evaluate(
     out += bus.measure_provenance(record, lim)
     if rejected is not None:
         out += bus.measure(rejected)
+    if receive_dropped is not None:
+        out += bus.measure_dropped(receive_dropped, lim)
     if record.not_judged:
         out = [Measurement.unjudged(m.name, m.unit, m.limit, record.not_judged[m.name])
                if m.name in record.not_judged else m for m in out]
@@ -155,13 +164,16 @@ def verdict(
     measurements: list[Measurement], *, aborted: bool = False, incomplete: bool = False
 ) -> Verdict:
     """Aborted if cut short by the user; incomplete if the record does not cover the scenario
-    (a run that was killed); inconclusive if the bench was late, or if no check could be
-    judged at all (checks not judged never pass a run by themselves); else pass or fail."""
+    (a run that was killed); inconclusive if the bench was late, if the receiver dropped
+    frames, or if no check could be judged at all (checks not judged never pass a run by
+    themselves); else pass or fail."""
     if aborted:
         return Verdict.ABORTED
     if incomplete:
         return Verdict.INCOMPLETE
     failed = {m.name for m in measurements if m.outcome is Outcome.FAIL}
+    if RECEIVE_DROPPED_CHECK in failed:
+        return Verdict.INCONCLUSIVE
     # Replies missed in windows the bench was late for are left out of the controller's own
     # reply checks: a controller that failed those on the windows it had fails, whatever the
     # bench did elsewhere. Only a bench late throughout (its schedule) judges nothing.
@@ -171,6 +183,8 @@ def verdict(
     if failed:
         return Verdict.FAIL
     # The bench's own schedule check judges the bench, not the controller.
-    if not any(m.judged and m.name != BENCH_SELF_CHECK for m in measurements):
+    # ... nor does the count of frames the receiver dropped (nothing dropped judges nothing).
+    if not any(m.judged and m.name not in (BENCH_SELF_CHECK, RECEIVE_DROPPED_CHECK)
+               for m in measurements):
         return Verdict.INCONCLUSIVE
     return Verdict.PASS

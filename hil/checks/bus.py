@@ -1,6 +1,7 @@
 """The bus checks: who sent what the run was judged on (``bus.foreign_frames``,
 ``bus.unsolicited_commands``) and what the bench rejected, for information
-(``bus.rejected_frames``).
+(``bus.rejected_frames``), and what the receiver lost before it could read it
+(``bus.receive_dropped_frames``).
 
 A CAN frame names no sender. The bench knows which frames on its own IDs it sent, so any other
 is foreign; a ValveCmd is the controller's answer only if it echoes a LoadCell awaiting one, so
@@ -22,6 +23,7 @@ from hil.checks.specs import SPECS, CheckSpec
 _FOREIGN = SPECS["bus.foreign_frames"]
 _UNSOLICITED = SPECS["bus.unsolicited_commands"]
 _REJECTED = SPECS["bus.rejected_frames"]
+_DROPPED = SPECS["bus.receive_dropped_frames"]
 
 #: The detail of a count the record does not hold (a run folder written before it was counted).
 NOT_RECORDED = "not known: the record was written before the bench counted these"
@@ -70,3 +72,18 @@ def measure(rejected: Mapping[str, int]) -> list[Measurement]:
     """``bus.rejected_frames``: the frames rejected, by kind (malformed, unknown, error)."""
     return [_REJECTED.judge(sum(rejected.values()),
                             detail=", ".join(f"{k}: {v}" for k, v in sorted(rejected.items())))]
+
+
+def measure_dropped(dropped: int, lim: Mapping[str, Limit]) -> list[Measurement]:
+    """``bus.receive_dropped_frames``: frames the kernel dropped from the receiver's socket
+    queue (:mod:`hil.bus.drops`). Any at all leaves the record incomplete: a reply, a command or
+    a heartbeat may be among them, so nothing the run says about them can be trusted."""
+    detail = (
+        f"{dropped} frames reached this receiver's socket and were dropped by the kernel before "
+        "it read them (its receive queue, SO_RCVBUF, was full: the receiver fell behind the "
+        "bus); the record is incomplete, so the run cannot pass. Where to look: the load on "
+        "this machine, the bus's frame rate, net.core.rmem_max (docs/performance.md, Capture "
+        "under flood)" if dropped else
+        "frames the kernel dropped from this receiver's socket queue (none: every frame that "
+        "reached the socket was read)")
+    return [_DROPPED.judge(dropped, lim, detail=detail)]

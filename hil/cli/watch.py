@@ -85,7 +85,8 @@ class _Lines:
                 f"t={s.t_s:7.1f}s  frames {observer.frames}  setpoint {s.setpoint_lbf:6.2f}"
                 f"±{s.deadband_lbf:g}  measured {s.force_measured_lbf:6.2f}  estimate "
                 f"{s.estimate_lbf:6.2f} lbf  fill {s.fill_opens} vent {s.vent_opens} opens  "
-                f"missed {s.missed_replies}  controller {s.controller_state}", highlight=False)
+                f"missed {s.missed_replies}  controller {s.controller_state}"
+                + _dropped_so_far(observer), highlight=False)
 
     def close(self) -> None:
         self._stop.set()
@@ -115,6 +116,7 @@ def _run(args: argparse.Namespace) -> int:
     spec = bus_spec or _label(opened_as(bus))
     observer = BusObserver(codec, description=spec)
     observer.limits = limits
+    observer.count_drops(bus)  # from before the first frame: a frame lost is never silent
     listeners: list[can.Listener] = [observer]
     try:
         logger = can.Logger(str(args.log)) if args.log else None
@@ -148,6 +150,7 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         view.close()
         notifier.stop()  # stops the listeners too: the log is complete
+        observer.close_drops()  # while the socket is still open
         # A bus whose other end has gone (a closed pty) fails to say goodbye: nothing to do.
         with contextlib.suppress(can.CanError, OSError):
             bus.shutdown()
@@ -159,6 +162,13 @@ def _run(args: argparse.Namespace) -> int:
     if observer.rejected:  # a stray datagram, a bad frame: counted, and the watch went on
         console.print("hil watch: rejected " + ", ".join(
             f"{kind}: {n}" for kind, n in sorted(observer.rejected.items())), highlight=False)
+    dropped = observer.receive_dropped
+    if dropped:
+        console.print(f"[yellow]hil watch: {dropped} frames were dropped[/] by the kernel from "
+                      "this watch's receive socket before it could read them (its queue was "
+                      "full: the watch fell behind the bus); they are not in what was judged"
+                      + (f" nor in {args.log}" if args.log else "") + ", so the watch cannot "
+                      "pass (docs/performance.md, Capture under flood)", highlight=False)
     if stopped:
         console.print(f"[yellow]hil watch: the receiver stopped[/]: {stopped}; what came after "
                       "was not seen, so the watch cannot pass", highlight=False)
@@ -167,13 +177,18 @@ def _run(args: argparse.Namespace) -> int:
                       "seen", highlight=False)
         return 2
     measurements = judge_record(observer.record(), limits, rejected=observer.rejected,
-                                has_true_force=False)
+                                receive_dropped=dropped, has_true_force=False)
     outcome = verdict(measurements)
     if stopped and outcome is Verdict.PASS:
         # What was seen passed, but not all of what happened was seen.
         outcome = Verdict.INCONCLUSIVE
     print_checks(console, measurements, outcome, show_estimate=True)
     return exit_code(outcome)
+
+
+def _dropped_so_far(observer: BusObserver) -> str:
+    dropped = observer.receive_dropped
+    return f"  DROPPED {dropped} frames unread" if dropped else ""
 
 
 def _receiver_gone(notifier: can.Notifier, observer: BusObserver) -> str | None:

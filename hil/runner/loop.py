@@ -25,6 +25,7 @@ from types import MappingProxyType
 import can
 
 from hil.bus import hears_own_frames
+from hil.bus.drops import DropCounter
 from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
@@ -140,6 +141,9 @@ class LoopResult:
     watchdog_closes: int = 0  # Mode WATCHDOG ValveCmds closing both valves (never a reply)
     # LoadCell frames whose force the DBC cannot carry, packed raw (sensor.out_of_range)
     loadcells_packed_raw: int = 0
+    # Frames the kernel dropped from the bench's receive socket during the run (hil.bus.drops);
+    # None where the bus cannot tell (virtual: nothing is dropped; slcan: not known).
+    receive_dropped: int | None = None
 
 
 @dataclass(slots=True, eq=False)
@@ -303,6 +307,7 @@ class ClosedLoop:
         last_setpoint_t = -math.inf
         aborted = False
         wall_start = self._now()
+        drops = DropCounter(self.bus)
         self._run = run = _Run(builder, pairing, state, t0=wall_start,
                                wire_anchor=(0.0, wall_start))
         # A bus-fault seam (hil.faults.bus) says which LoadCell frames went out valid, and with
@@ -413,6 +418,7 @@ class ClosedLoop:
             own_frames_seen=run.own_frames_seen,
             watchdog_closes=pairing.watchdog_closes,
             loadcells_packed_raw=run.loadcells_packed_raw,
+            receive_dropped=drops.read(),
         )
 
     # -- plant ---------------------------------------------------------------------------------

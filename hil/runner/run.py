@@ -320,7 +320,8 @@ def _run(
             bus.shutdown()
         if recorder is not None:
             recorder.close()
-    measurements = evaluate(result.record, limits, rejected=result.rejected)
+    measurements = evaluate(result.record, limits, rejected=result.rejected,
+                            receive_dropped=result.receive_dropped)
     outcome = verdict(measurements, aborted=result.aborted)
     report = build_report(
         options, scenario, deadband, bus_used, controller.description, outcome, measurements,
@@ -444,7 +445,9 @@ def build_report(
                 "late_replies": result.late_replies,
                 "own_frames_seen": result.own_frames_seen,
                 "watchdog_closes": result.watchdog_closes,
-                "loadcells_packed_raw": result.loadcells_packed_raw},
+                "loadcells_packed_raw": result.loadcells_packed_raw,
+                # Frames the bench's socket dropped unread (None: the bus cannot tell).
+                "receive_dropped": result.receive_dropped},
         "protocol": _protocol(options),
         "seed": options.seed,
         "parameters": dict(sorted(options.overrides.items())),

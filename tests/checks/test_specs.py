@@ -22,9 +22,11 @@ from hil.checks import (
     SPECS,
     Limit,
     Outcome,
+    Verdict,
     evaluate,
     limit_bound,
     resolve_limits,
+    verdict,
 )
 from hil.errors import ConfigError
 from hil.observer import needs_plant
@@ -42,11 +44,13 @@ def runs():
             for ctl in ("ma", "kf")}
 
 
-def expected_names(*, estimate: bool, bus: bool) -> list[str]:
-    """``bus``: with the rejected frames given (the provenance checks are always judged)."""
+def expected_names(*, estimate: bool, bus: bool, dropped: bool = False) -> list[str]:
+    """``bus``: with the rejected frames given (the provenance checks are always judged);
+    ``dropped``: with the receiver's dropped frames given (a bus that can count them)."""
     return [name for name, spec in SPECS.items()
             if (estimate or spec.family != "estimate")
-            and (bus or name != "bus.rejected_frames")]
+            and (bus or name != "bus.rejected_frames")
+            and (dropped or name != "bus.receive_dropped_frames")]
 
 
 def assert_as_declared(measurements, names, deadband_lbf):
@@ -79,6 +83,26 @@ def test_a_record_with_rejected_frames_adds_the_bus_check(runs):
     measurements = evaluate(runs["kf"], rejected={"crc": 2, "unknown_id": 1})
     assert_as_declared(measurements, expected_names(estimate=True, bus=True), 2.5)
     assert measurements[-1].value == 3 and measurements[-1].detail == "crc: 2, unknown_id: 1"
+
+
+def test_a_bus_that_counts_its_drops_adds_the_dropped_check(runs):
+    """A receiver that dropped frames leaves the record incomplete: never a pass, never a
+    fail on what it did not see (the missed reply may be one it dropped)."""
+    clean = evaluate(runs["kf"], rejected={}, receive_dropped=0)
+    assert_as_declared(clean, expected_names(estimate=True, bus=True, dropped=True), 2.5)
+    assert verdict(clean) is Verdict.PASS
+    lossy = evaluate(runs["kf"], rejected={}, receive_dropped=7)
+    dropped = lossy[-1]
+    assert dropped.name == "bus.receive_dropped_frames" and dropped.outcome is Outcome.FAIL
+    assert dropped.value == 7 and "7 frames" in dropped.detail and "docs/performance.md" in \
+        dropped.detail
+    assert verdict(lossy) is Verdict.INCONCLUSIVE
+    # Whatever else failed: the record is incomplete, whoever it would blame.
+    strict = evaluate(runs["kf"], {"valves.max_opens_per_min": 0}, rejected={},
+                      receive_dropped=7)
+    assert verdict(strict) is Verdict.INCONCLUSIVE
+    assert verdict(evaluate(runs["kf"], {"valves.max_opens_per_min": 0}, rejected={},
+                            receive_dropped=0)) is Verdict.FAIL
 
 
 def test_a_record_without_an_estimate_reports_no_estimate_checks(runs):

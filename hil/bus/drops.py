@@ -1,0 +1,119 @@
+"""Frames the kernel dropped before this process read them: a receiver that fell behind.
+
+A socket's receive queue is bounded (``SO_RCVBUF``). When a receiver reads slower than frames
+arrive (a flooded bus, a host stall), Linux drops what does not fit and counts it in the socket's
+``sk_drops``: the counter ``SO_RXQ_OVFL`` reports as ancillary data and ``/proc/net/udp`` shows
+in its ``drops`` column. python-can reports none of it: its udp_multicast and SocketCAN ``recv``
+ask for exactly one control message (the timestamp) and refuse any other, so ``SO_RXQ_OVFL``
+cannot be switched on under them. :func:`receive_drops` reads the same counter with
+``getsockopt(SO_MEMINFO)`` instead, which needs nothing of the receive path: one system call,
+whenever the caller asks.
+
+Which buses can tell:
+
+- ``udp_multicast`` (the socket :mod:`hil.bus.multicast` binds) and ``socketcan`` (a CAN_RAW
+  socket): counted.
+- python-can's ``virtual`` bus: its queue is unbounded, nothing is ever dropped; not counted.
+- anything else (slcan, vendor drivers): a serial line or a driver's own queue may lose frames
+  the kernel never sees as a socket's drops: not known (None).
+
+Pure Linux: elsewhere every bus is "not known".
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import sys
+
+import can
+
+#: ``SO_MEMINFO`` (``<asm-generic/socket.h>``); the socket module does not export it.
+SO_MEMINFO = getattr(socket, "SO_MEMINFO", 55)
+#: ``SK_MEMINFO_DROPS`` (``<linux/sock_diag.h>``): the index of ``sk_drops`` in SO_MEMINFO.
+_SK_MEMINFO_DROPS = 8
+_SK_MEMINFO_RCVBUF = 1
+
+
+def receive_socket(bus: can.BusABC) -> socket.socket | None:
+    """The kernel socket ``bus`` receives on, or None if it has none we know of.
+
+    Looks through the bench's wrappers (a ``FaultBus``'s ``inner``/``bus``) down to python-can's
+    bus: ``UdpMulticastBus`` keeps it at ``_multicast._socket``, ``SocketcanBus`` at ``socket``
+    (python-can 4.x).
+    """
+    seen = set()
+    while bus is not None and id(bus) not in seen:
+        seen.add(id(bus))
+        name = type(bus).__name__
+        if name == "UdpMulticastBus":
+            sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+            return sock if isinstance(sock, socket.socket) else None
+        if name == "SocketcanBus":
+            sock = getattr(bus, "socket", None)
+            return sock if isinstance(sock, socket.socket) else None
+        bus = getattr(bus, "inner", None) or getattr(bus, "bus", None)
+    return None
+
+
+def _meminfo(sock: socket.socket) -> tuple[int, ...] | None:
+    if not sys.platform.startswith("linux") or sock.fileno() < 0:
+        return None
+    try:
+        raw = sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 64)
+    except OSError:
+        return None
+    count = len(raw) // 4
+    return struct.unpack(f"@{count}I", raw[:count * 4]) if count > _SK_MEMINFO_DROPS else None
+
+
+def receive_drops(bus: can.BusABC) -> int | None:
+    """Frames the kernel has dropped from ``bus``'s receive queue since its socket was made, or
+    None where that cannot be known (no socket, not Linux, the bus is closed)."""
+    sock = receive_socket(bus)
+    info = None if sock is None else _meminfo(sock)
+    return None if info is None else info[_SK_MEMINFO_DROPS]
+
+
+def receive_buffer_bytes(bus: can.BusABC) -> int | None:
+    """The receive queue's size the kernel granted ``bus``'s socket (``SO_RCVBUF``, which Linux
+    doubles for its own bookkeeping), or None."""
+    sock = receive_socket(bus)
+    if sock is None or sock.fileno() < 0:
+        return None
+    try:
+        return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    except OSError:
+        return None
+
+
+def can_lose_silently(bus: can.BusABC) -> bool:
+    """Whether ``bus`` could drop frames this module cannot count (False for the virtual bus,
+    whose queue is unbounded, and for the sockets it counts)."""
+    if type(bus).__name__ == "VirtualBus":
+        return False
+    return receive_socket(bus) is None
+
+
+class DropCounter:
+    """The drops of one bus from the moment it is made: what a run or a watch lost.
+
+    ``start`` is read when made, so frames dropped before (while a stub started, say) are not
+    the observation's.
+    """
+
+    def __init__(self, bus: can.BusABC):
+        self.bus = bus
+        self.start = receive_drops(bus)
+        self._last: int | None = 0 if self.start is not None else None
+
+    def read(self) -> int | None:
+        """Frames dropped since this counter was made; None where the bus cannot tell. After
+        the bus is closed, the last count read."""
+        if self.start is None:
+            return None
+        now = receive_drops(self.bus)
+        if now is not None:
+            # sk_drops is an unsigned 32-bit counter: wrap, not go negative.
+            self._last = (now - self.start) % (1 << 32)
+        return self._last
