@@ -9,7 +9,10 @@ sends ``--rate`` frames per second (8,000: a 1 Mbit/s bus's worth) on udp_multic
   bus log, which records every frame the bench received that is not its own.
 
 Afterwards the log is read back with python-can: frames sent vs flood frames logged (distinct
-sequence numbers), and for the bench run its own schedule (lateness p99) and missed replies.
+sequence numbers), against what the receiver itself said it dropped (``hil watch``'s "N frames
+were dropped" line, ``report.json``'s ``bus.receive_dropped``; :mod:`hil.bus.drops`): a loss the
+receiver did not report is "unreported" and must be 0. For the bench run also its own schedule
+(lateness p99), missed replies and verdict.
 
 Usage: ``.venv/bin/python bench/bench_flood.py [--rate 8000] [--seconds 60] [--mode watch,bench]``
 """
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -106,8 +110,10 @@ def one(mode: str, rate: float, seconds: float) -> dict:
             sent = json.loads(sender.stdout.strip().splitlines()[-1])
             out, _ = receiver.communicate(timeout=seconds + 120)
             frames, distinct = _logged(log)
+            said = re.search(r"hil watch: (\d+) frames were dropped", out)
             figures = {"mode": mode, "sent": sent["sent"], "send_s": sent["seconds"],
                        "logged": frames, "distinct": distinct, "exit": receiver.returncode,
+                       "dropped": int(said.group(1)) if said else 0,
                        "tail": out.strip().splitlines()[-3:]}
             if mode == "bench":
                 report = json.loads((Path(tmp) / "run" / "report.json").read_text())
@@ -117,6 +123,7 @@ def one(mode: str, rate: float, seconds: float) -> dict:
                 figures["missed"] = checks["timing.missed_replies"]["value"]
                 figures["missed_bench_late"] = checks["timing.missed_while_bench_late"]["value"]
                 figures["verdict"] = report["verdict"]
+                figures["dropped"] = report["bus"].get("receive_dropped")
             return figures
     finally:
         subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
@@ -137,13 +144,18 @@ def main() -> int:
         return 0
     from machine import describe
 
-    print(describe(), f"load average {os.getloadavg()[0]:.1f}")
+    from hil.bus.multicast import RECEIVE_BUFFER_BYTES
+
+    rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    print(describe(), f"load average {os.getloadavg()[0]:.1f}; receive queue asked "
+          f"{RECEIVE_BUFFER_BYTES} B, net.core.rmem_max {rmem_max} B (granted twice the smaller)")
     for mode in args.mode.split(","):
         f = one(mode, args.rate, args.seconds)
         lost = f["sent"] - f["distinct"]
         line = (f"{mode}: sent {f['sent']} in {f['send_s']:.1f} s "
                 f"({f['sent'] / f['send_s']:.0f}/s), logged {f['logged']} "
-                f"({f['distinct']} distinct): lost {lost}")
+                f"({f['distinct']} distinct): lost {lost}; the receiver reported "
+                f"{f['dropped']} dropped, unreported {lost - (f['dropped'] or 0)}")
         if mode == "bench":
             line += (f"; bench lateness p99 {f['lateness_p99_us']:.1f} µs, missed replies "
                      f"{f['missed']:g} + {f['missed_bench_late']:g} while late; verdict "

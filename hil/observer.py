@@ -130,6 +130,11 @@ class BusObserver(can.Listener):
         self.receiver_failed: str | None = None
         self._drops: DropCounter | None = None
         self._dropped_at_close: int | None = None
+        #: The newest frame's own timestamp (the kernel's receive time on a live socket).
+        self.last_stamp = -math.inf
+        #: Frames that had reached the socket before the watch stopped but were never read
+        #: (set by whoever drained the socket after it: ``hil watch``).
+        self.unread_at_stop = 0
 
     # -- what the receiver lost ------------------------------------------------------------------
 
@@ -147,11 +152,11 @@ class BusObserver(can.Listener):
 
     @property
     def receive_dropped(self) -> int | None:
-        """Frames the receiver's socket dropped unread so far; None where the bus cannot tell
-        (or no bus was given to :meth:`count_drops`: a bus log)."""
-        if self._drops is not None:
-            return self._drops.read()
-        return self._dropped_at_close
+        """Frames the receiver's socket dropped unread so far, with those left unread in it at
+        the stop (:attr:`unread_at_stop`); None where the bus cannot tell (or no bus was given
+        to :meth:`count_drops`: a bus log)."""
+        dropped = self._drops.read() if self._drops is not None else self._dropped_at_close
+        return None if dropped is None else dropped + self.unread_at_stop
 
     # -- feeding -------------------------------------------------------------------------------
 
@@ -159,6 +164,7 @@ class BusObserver(can.Listener):
         """One frame seen on the bus (python-can ``Listener``)."""
         if self._errors.streak:
             self._errors.ok()
+        self.last_stamp = msg.timestamp
         if self.clock == "auto":
             # Decided once, on the first frame: one clock for the whole observation.
             wall = abs(float(msg.timestamp or 0.0) - time.time()) < 60.0

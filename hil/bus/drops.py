@@ -75,6 +75,13 @@ def receive_drops(bus: can.BusABC) -> int | None:
     return None if info is None else info[_SK_MEMINFO_DROPS]
 
 
+def queued_bytes(bus: can.BusABC) -> int | None:
+    """Bytes waiting unread in ``bus``'s receive queue (``sk_rmem_alloc``), or None."""
+    sock = receive_socket(bus)
+    info = None if sock is None else _meminfo(sock)
+    return None if info is None else info[0]
+
+
 def receive_buffer_bytes(bus: can.BusABC) -> int | None:
     """The receive queue's size the kernel granted ``bus``'s socket (``SO_RCVBUF``, which Linux
     doubles for its own bookkeeping), or None."""

@@ -26,6 +26,7 @@ from rich.console import Console
 
 from hil.benchconfig import load_bench_config
 from hil.bus import multicast, open_bus
+from hil.bus.drops import queued_bytes
 from hil.bus.open import opened_as
 from hil.checks import Verdict, verdict
 from hil.cli import console as cli_console
@@ -37,6 +38,9 @@ from hil.files import check_bus_log_name
 from hil.observer import BusObserver
 from hil.protocol import load_codec
 from hil.recorded import judge_record
+
+#: How long a stopped watch may go on reading what reached its socket before the stop.
+CATCH_UP_S = 10.0
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -148,8 +152,13 @@ def _run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        stop_wall = time.time()
+        if not (stopped or observer.receiver_failed):
+            with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: stop now
+                _catch_up(observer, bus, stop_wall)
         view.close()
         notifier.stop()  # stops the listeners too: the log is complete
+        observer.unread_at_stop = _unread(bus, stop_wall)
         observer.close_drops()  # while the socket is still open
         # A bus whose other end has gone (a closed pty) fails to say goodbye: nothing to do.
         with contextlib.suppress(can.CanError, OSError):
@@ -164,9 +173,11 @@ def _run(args: argparse.Namespace) -> int:
             f"{kind}: {n}" for kind, n in sorted(observer.rejected.items())), highlight=False)
     dropped = observer.receive_dropped
     if dropped:
-        console.print(f"[yellow]hil watch: {dropped} frames were dropped[/] by the kernel from "
-                      "this watch's receive socket before it could read them (its queue was "
-                      "full: the watch fell behind the bus); they are not in what was judged"
+        unread = observer.unread_at_stop
+        how = (f"{dropped - unread} by the kernel from this watch's full receive queue"
+               + (f", {unread} still queued when it stopped" if unread else ""))
+        console.print(f"[yellow]hil watch: {dropped} frames were dropped[/] unread ({how}): the "
+                      "watch fell behind the bus; they are not in what was judged"
                       + (f" nor in {args.log}" if args.log else "") + ", so the watch cannot "
                       "pass (docs/performance.md, Capture under flood)", highlight=False)
     if stopped:
@@ -184,6 +195,27 @@ def _run(args: argparse.Namespace) -> int:
         outcome = Verdict.INCONCLUSIVE
     print_checks(console, measurements, outcome, show_estimate=True)
     return exit_code(outcome)
+
+
+def _catch_up(observer: BusObserver, bus: can.BusABC, stop_wall: float) -> None:
+    """Let the receive thread read what reached the socket before ``stop_wall`` (a watch that
+    fell behind has up to a second of frames queued), for at most :data:`CATCH_UP_S`."""
+    give_up = time.monotonic() + CATCH_UP_S
+    while (observer.last_stamp < stop_wall and (queued_bytes(bus) or 0) > 0
+           and observer.receiver_failed is None and time.monotonic() < give_up):
+        time.sleep(0.01)
+
+
+def _unread(bus: can.BusABC, stop_wall: float) -> int:
+    """Frames stamped before ``stop_wall`` still in the socket once the receive thread has
+    stopped: they came while the watch ran and were never seen, so they count as lost."""
+    if not queued_bytes(bus):
+        return 0
+    unread = 0
+    with contextlib.suppress(can.CanError, OSError):
+        while (msg := bus.recv(0)) is not None and msg.timestamp <= stop_wall:
+            unread += 1
+    return unread
 
 
 def _dropped_so_far(observer: BusObserver) -> str:
