@@ -103,7 +103,15 @@ def one(mode: str, rate: float, seconds: float) -> dict:
                         str(Path(tmp) / "run")]
             receiver = subprocess.Popen([*prefix, *argv], stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
-            time.sleep(2.0 if mode == "watch" else 3.0)
+            # Flood only once the receiver's socket is open (its first line; a run's first
+            # sample), or the frames sent before it are lost to it and to no count at all.
+            marker = "hil watch:" if mode == "watch" else "t="
+            head = []
+            while not (line := receiver.stdout.readline()).startswith(marker):
+                head.append(line)
+                if not line:
+                    raise RuntimeError(f"{mode}: the receiver ended first: {''.join(head)}")
+            time.sleep(0.5)
             sender = subprocess.run([*prefix, sys.executable, __file__, "--flood", "--rate",
                                      str(rate), "--seconds", str(seconds)],
                                     capture_output=True, text=True, timeout=seconds + 60)
@@ -144,11 +152,14 @@ def main() -> int:
         return 0
     from machine import describe
 
-    from hil.bus.multicast import RECEIVE_BUFFER_BYTES
+    from hil.bus import multicast
 
+    # An older hil (PYTHONPATH=its tree, for a before figure) asks for Linux's default.
+    asked = getattr(multicast, "RECEIVE_BUFFER_BYTES", None)
     rmem_max = int(Path("/proc/sys/net/core/rmem_max").read_text())
     print(describe(), f"load average {os.getloadavg()[0]:.1f}; receive queue asked "
-          f"{RECEIVE_BUFFER_BYTES} B, net.core.rmem_max {rmem_max} B (granted twice the smaller)")
+          f"{asked or 'the default'} B, net.core.rmem_max {rmem_max} B (granted twice the "
+          "smaller)")
     for mode in args.mode.split(","):
         f = one(mode, args.rate, args.seconds)
         lost = f["sent"] - f["distinct"]
