@@ -64,7 +64,7 @@ def flood(rate: float, seconds: float) -> None:
     print(json.dumps({"sent": sent, "seconds": time.perf_counter() - start}))
 
 
-def _logged(path: Path) -> tuple[int, int]:
+def _logged(path: Path) -> tuple[int, set[int]]:
     import can
 
     seqs = set()
@@ -73,7 +73,19 @@ def _logged(path: Path) -> tuple[int, int]:
         if msg.arbitration_id == FLOOD_ID:
             frames += 1
             seqs.add(int.from_bytes(bytes(msg.data), "little"))
-    return frames, len(seqs)
+    return frames, seqs
+
+
+def _gaps(seqs: set[int], sent: int) -> str:
+    """Where the lost frames were: the first few runs of missing sequence numbers."""
+    runs, start = [], None
+    for seq in range(sent + 1):
+        if seq < sent and seq not in seqs:
+            start = seq if start is None else start
+        elif start is not None:
+            runs.append(f"{start}-{seq - 1}")
+            start = None
+    return ", ".join(runs[:4]) + (f" (+{len(runs) - 4} more)" if len(runs) > 4 else "")
 
 
 def one(mode: str, rate: float, seconds: float) -> dict:
@@ -117,11 +129,13 @@ def one(mode: str, rate: float, seconds: float) -> dict:
                                     capture_output=True, text=True, timeout=seconds + 60)
             sent = json.loads(sender.stdout.strip().splitlines()[-1])
             out, _ = receiver.communicate(timeout=seconds + 120)
-            frames, distinct = _logged(log)
+            frames, seqs = _logged(log)
+            distinct = len(seqs)
             said = re.search(r"hil watch: (\d+) frames were dropped", out)
             figures = {"mode": mode, "sent": sent["sent"], "send_s": sent["seconds"],
                        "logged": frames, "distinct": distinct, "exit": receiver.returncode,
                        "dropped": int(said.group(1)) if said else 0,
+                       "gaps": _gaps(seqs, sent["sent"]),
                        "tail": out.strip().splitlines()[-3:]}
             if mode == "bench":
                 report = json.loads((Path(tmp) / "run" / "report.json").read_text())
@@ -166,7 +180,8 @@ def main() -> int:
         line = (f"{mode}: sent {f['sent']} in {f['send_s']:.1f} s "
                 f"({f['sent'] / f['send_s']:.0f}/s), logged {f['logged']} "
                 f"({f['distinct']} distinct): lost {lost}; the receiver reported "
-                f"{f['dropped']} dropped, unreported {lost - (f['dropped'] or 0)}")
+                f"{f['dropped']} dropped, unreported {lost - (f['dropped'] or 0)}"
+                + (f" (missing: {f['gaps']})" if lost else ""))
         if mode == "bench":
             line += (f"; bench lateness p99 {f['lateness_p99_us']:.1f} µs, missed replies "
                      f"{f['missed']:g} + {f['missed_bench_late']:g} while late; verdict "

@@ -82,6 +82,22 @@ def queued_bytes(bus: can.BusABC) -> int | None:
     return None if info is None else info[0]
 
 
+def unread_before(bus: can.BusABC, wall_s: float) -> int:
+    """Read what waits in ``bus``'s socket and count the frames the kernel received before
+    ``wall_s`` (its timestamps are the wall clock): frames that came in time and were never
+    read, lost to the record as surely as dropped ones. Only for a bus with a socket (0
+    otherwise); whoever calls it is done receiving."""
+    if not queued_bytes(bus):
+        return 0
+    unread = 0
+    try:
+        while (msg := bus.recv(0)) is not None and msg.timestamp <= wall_s:
+            unread += 1
+    except (can.CanError, OSError):
+        pass  # a broken bus is its receiver's to report; what was counted stands
+    return unread
+
+
 def receive_buffer_bytes(bus: can.BusABC) -> int | None:
     """The receive queue's size the kernel granted ``bus``'s socket (``SO_RCVBUF``, which Linux
     doubles for its own bookkeeping), or None."""

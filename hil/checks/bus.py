@@ -79,9 +79,10 @@ def measure_dropped(dropped: int, lim: Mapping[str, Limit]) -> list[Measurement]
     queue (:mod:`hil.bus.drops`). Any at all leaves the record incomplete: a reply, a command or
     a heartbeat may be among them, so nothing the run says about them can be trusted."""
     detail = (
-        f"{dropped} frames reached this receiver's socket and were dropped by the kernel before "
-        "it read them (its receive queue, SO_RCVBUF, was full: the receiver fell behind the "
-        "bus); the record is incomplete, so the run cannot pass. Where to look: the load on "
+        f"{dropped} frames reached this receiver's socket and were never read (dropped by the "
+        "kernel from its full receive queue, SO_RCVBUF, or still queued long after they came "
+        "when it stopped: the receiver fell behind the bus); the record is incomplete, so the "
+        "run cannot pass. Where to look: the load on "
         "this machine, the bus's frame rate, net.core.rmem_max (docs/performance.md, Capture "
         "under flood)" if dropped else
         "frames the kernel dropped from this receiver's socket queue (none: every frame that "

@@ -190,9 +190,9 @@ _SPECS: tuple[CheckSpec, ...] = (
     CheckSpec("bus.rejected_frames", "count", None,
               "frames the bench rejected, by kind (crc, length, unknown_id, error_frame, ...)"),
     CheckSpec("bus.receive_dropped_frames", "count", at_most(0),
-              "frames the kernel dropped from the receiver's socket queue before the bench (or "
-              "hil watch) read them (udp_multicast, SocketCAN; a full SO_RCVBUF): the record "
-              "is incomplete, so any makes the run inconclusive, never a pass"),
+              "frames that reached the receiver's socket and were never read: dropped by the "
+              "kernel from its full queue (SO_RCVBUF) or left queued at the end (udp_multicast, "
+              "SocketCAN): the record is incomplete, so any makes the run inconclusive"),
 )
 
 #: Every check by name, in the order :func:`hil.checks.evaluate` reports them.

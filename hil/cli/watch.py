@@ -26,7 +26,7 @@ from rich.console import Console
 
 from hil.benchconfig import load_bench_config
 from hil.bus import multicast, open_bus
-from hil.bus.drops import queued_bytes
+from hil.bus.drops import queued_bytes, unread_before
 from hil.bus.open import opened_as
 from hil.checks import Verdict, verdict
 from hil.cli import console as cli_console
@@ -158,7 +158,7 @@ def _run(args: argparse.Namespace) -> int:
                 _catch_up(observer, bus, stop_wall)
         view.close()
         notifier.stop()  # stops the listeners too: the log is complete
-        observer.unread_at_stop = _unread(bus, stop_wall)
+        observer.unread_at_stop = unread_before(bus, stop_wall)
         observer.close_drops()  # while the socket is still open
         # A bus whose other end has gone (a closed pty) fails to say goodbye: nothing to do.
         with contextlib.suppress(can.CanError, OSError):
@@ -204,18 +204,6 @@ def _catch_up(observer: BusObserver, bus: can.BusABC, stop_wall: float) -> None:
     while (observer.last_stamp < stop_wall and (queued_bytes(bus) or 0) > 0
            and observer.receiver_failed is None and time.monotonic() < give_up):
         time.sleep(0.01)
-
-
-def _unread(bus: can.BusABC, stop_wall: float) -> int:
-    """Frames stamped before ``stop_wall`` still in the socket once the receive thread has
-    stopped: they came while the watch ran and were never seen, so they count as lost."""
-    if not queued_bytes(bus):
-        return 0
-    unread = 0
-    with contextlib.suppress(can.CanError, OSError):
-        while (msg := bus.recv(0)) is not None and msg.timestamp <= stop_wall:
-            unread += 1
-    return unread
 
 
 def _dropped_so_far(observer: BusObserver) -> str:

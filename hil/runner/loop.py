@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ from types import MappingProxyType
 import can
 
 from hil.bus import hears_own_frames
-from hil.bus.drops import DropCounter
+from hil.bus.drops import DropCounter, unread_before
 from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
@@ -418,8 +419,17 @@ class ClosedLoop:
             own_frames_seen=run.own_frames_seen,
             watchdog_closes=pairing.watchdog_closes,
             loadcells_packed_raw=run.loadcells_packed_raw,
-            receive_dropped=drops.read(),
+            receive_dropped=self._receive_lost(drops),
         )
+
+    def _receive_lost(self, drops: DropCounter) -> int | None:
+        """Frames the kernel dropped from the bench's socket, and, in real time, those still
+        queued that came more than a period before the end: the loop had fallen behind reading
+        them, so they are missing from the record too (None: the bus cannot tell)."""
+        dropped = drops.read()
+        if dropped is None or self.options.fast:
+            return dropped
+        return dropped + unread_before(self.bus, time.time() - self.period_s)
 
     # -- plant ---------------------------------------------------------------------------------
 
