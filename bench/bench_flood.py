@@ -14,7 +14,10 @@ were dropped" line, ``report.json``'s ``bus.receive_dropped``; :mod:`hil.bus.dro
 receiver did not report is "unreported" and must be 0. For the bench run also its own schedule
 (lateness p99), missed replies and verdict.
 
-Usage: ``.venv/bin/python bench/bench_flood.py [--rate 8000] [--seconds 60] [--mode watch,bench]``
+Usage: ``.venv/bin/python bench/bench_flood.py [--rate 8000] [--seconds 60] [--mode watch,bench]
+[--hogs N]``; ``--hogs N`` runs N CPU-bound processes beside the receiver (a machine under load).
+A before figure: ``git archive REV | tar -x -C /tmp/before`` and run this script with
+``PYTHONPATH=/tmp/before`` (the receiver is then that revision's ``hil``).
 """
 
 from __future__ import annotations
@@ -88,7 +91,7 @@ def _gaps(seqs: set[int], sent: int) -> str:
     return ", ".join(runs[:4]) + (f" (+{len(runs) - 4} more)" if len(runs) > 4 else "")
 
 
-def one(mode: str, rate: float, seconds: float) -> dict:
+def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
     name = f"hil-flood-{uuid.uuid4().hex[:8]}"
 
     def ip(*args: str) -> str:
@@ -113,6 +116,9 @@ def one(mode: str, rate: float, seconds: float) -> dict:
                 argv = [HIL, "run", "--realtime", "--no-dashboard", "--bus",
                         f"udp_multicast:{GROUP}", "--duration", str(seconds + 6), "--out",
                         str(Path(tmp) / "run")]
+            # CPU-bound processes beside it, as other work on a shared machine (ended by pid).
+            hogging = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                       for _ in range(hogs)]
             receiver = subprocess.Popen([*prefix, *argv], stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
             # Flood only once the receiver's socket is open (its first line; a run's first
@@ -129,6 +135,9 @@ def one(mode: str, rate: float, seconds: float) -> dict:
                                     capture_output=True, text=True, timeout=seconds + 60)
             sent = json.loads(sender.stdout.strip().splitlines()[-1])
             out, _ = receiver.communicate(timeout=seconds + 120)
+            for hog in hogging:
+                hog.kill()
+                hog.wait()
             frames, seqs = _logged(log)
             distinct = len(seqs)
             said = re.search(r"hil watch: (\d+) frames were dropped", out)
@@ -156,6 +165,8 @@ def main() -> int:
     parser.add_argument("--rate", type=float, default=8000.0)
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--mode", default="watch,bench")
+    parser.add_argument("--hogs", type=int, default=0,
+                        help="CPU-bound processes to run beside the receiver (a loaded machine)")
     parser.add_argument("--flood", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.flood:
@@ -175,7 +186,7 @@ def main() -> int:
           f"{asked or 'the default'} B, net.core.rmem_max {rmem_max} B (granted twice the "
           "smaller)")
     for mode in args.mode.split(","):
-        f = one(mode, args.rate, args.seconds)
+        f = one(mode, args.rate, args.seconds, args.hogs)
         lost = f["sent"] - f["distinct"]
         line = (f"{mode}: sent {f['sent']} in {f['send_s']:.1f} s "
                 f"({f['sent'] / f['send_s']:.0f}/s), logged {f['logged']} "
