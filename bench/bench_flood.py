@@ -98,6 +98,7 @@ def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
         return subprocess.run(["ip", *args], check=True, capture_output=True, text=True,
                               timeout=30).stdout
 
+    hogging: list[subprocess.Popen] = []
     ip("netns", "add", name)
     try:
         ip("-n", name, "link", "set", "lo", "up")
@@ -117,8 +118,8 @@ def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
                         f"udp_multicast:{GROUP}", "--duration", str(seconds + 6), "--out",
                         str(Path(tmp) / "run")]
             # CPU-bound processes beside it, as other work on a shared machine (ended by pid).
-            hogging = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
-                       for _ in range(hogs)]
+            hogging.extend(subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                           for _ in range(hogs))
             receiver = subprocess.Popen([*prefix, *argv], stdout=subprocess.PIPE,
                                         stderr=subprocess.STDOUT, text=True)
             # Flood only once the receiver's socket is open (its first line; a run's first
@@ -135,9 +136,7 @@ def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
                                     capture_output=True, text=True, timeout=seconds + 60)
             sent = json.loads(sender.stdout.strip().splitlines()[-1])
             out, _ = receiver.communicate(timeout=seconds + 120)
-            for hog in hogging:
-                hog.kill()
-                hog.wait()
+            _end(hogging)
             frames, seqs = _logged(log)
             distinct = len(seqs)
             said = re.search(r"hil watch: (\d+) frames were dropped", out)
@@ -157,7 +156,15 @@ def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
                 figures["dropped"] = report["bus"].get("receive_dropped")
             return figures
     finally:
+        _end(hogging)
         subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
+
+
+def _end(processes: list[subprocess.Popen]) -> None:
+    while processes:
+        process = processes.pop()
+        process.kill()
+        process.wait()
 
 
 def main() -> int:
