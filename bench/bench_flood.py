@@ -120,8 +120,12 @@ def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
             # CPU-bound processes beside it, as other work on a shared machine (ended by pid).
             hogging.extend(subprocess.Popen([sys.executable, "-c", "while True: pass"])
                            for _ in range(hogs))
+            # Unbuffered: its first line must come when it is printed, not 8 kB later (the
+            # run's "t=" line came seconds late, the flood outlasted the run, and its last
+            # frames, sent after the run had ended, counted as lost).
             receiver = subprocess.Popen([*prefix, *argv], stdout=subprocess.PIPE,
-                                        stderr=subprocess.STDOUT, text=True)
+                                        stderr=subprocess.STDOUT, text=True,
+                                        env={**os.environ, "PYTHONUNBUFFERED": "1"})
             # Flood only once the receiver's socket is open (its first line; a run's first
             # sample), or the frames sent before it are lost to it and to no count at all.
             marker = "hil watch:" if mode == "watch" else "t="
