@@ -115,7 +115,9 @@ def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
             else:
                 log = Path(tmp) / "run" / "bus.blf"
                 argv = [HIL, "run", "--realtime", "--no-dashboard", "--bus",
-                        f"udp_multicast:{GROUP}", "--duration", str(seconds + 6), "--out",
+                        # 20 s over: the run's first line comes some seconds into it (the
+                        # stub's start), and a flood that outlasts the run loses its end.
+                        f"udp_multicast:{GROUP}", "--duration", str(seconds + 20), "--out",
                         str(Path(tmp) / "run")]
             # CPU-bound processes beside it, as other work on a shared machine (ended by pid).
             hogging.extend(subprocess.Popen([sys.executable, "-c", "while True: pass"])
