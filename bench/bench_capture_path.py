@@ -6,7 +6,9 @@ udp_multicast bus opened by ``open_bus`` (the bench's 8 MiB queue holds them all
 - ``recv``: python-can's ``bus.recv`` alone (select, recvmsg, msgpack unpack, a Message);
 - ``observer``: python-can's Notifier feeding the watch's ``BusObserver``;
 - ``observer+blf``: the same and python-can's BLF writer, as ``hil watch --log x.blf`` does;
-- ``observer+blf-thread``: the BLF writer on a thread of its own behind a queue.
+- ``observer+blf-thread``: the BLF writer on a thread of its own behind a queue;
+
+and how long zlib takes to compress one 128 KiB BLF container of such frames.
 
 Microseconds a frame, median of ``--rounds`` (interleaved), side by side in one run.
 
@@ -19,12 +21,14 @@ import argparse
 import os
 import queue
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 import uuid
+import zlib
 from pathlib import Path
 
 GROUP = "239.74.163.12"
@@ -116,6 +120,17 @@ def inside(rounds: int) -> None:
         values = got[mode]
         print(f"{mode:22s} {statistics.median(values):6.1f} µs/frame median "
               f"(min {min(values):.1f}, max {max(values):.1f}; {rounds} rounds)")
+    # What python-can's BLF writer does on the receiving thread whenever a 128 KiB container
+    # fills (every 0.33 s of an 8,000 frames/s flood): zlib at its default level.
+    container = b"".join(struct.pack("<QQQQQQ", i, 0x7F0, 8, i * 125_000, 0, i)
+                         for i in range(128 * 1024 // 48))
+    times = []
+    for _ in range(20):
+        start = time.perf_counter()
+        zlib.compress(container, -1)
+        times.append((time.perf_counter() - start) * 1e3)
+    print(f"{'blf container zlib':22s} {statistics.median(times):6.2f} ms median "
+          f"(max {max(times):.2f}; 20 times, 128 KiB)")
 
 
 def main() -> int:
