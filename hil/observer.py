@@ -23,6 +23,7 @@ from pathlib import Path
 
 import can
 
+from hil.bus.drops import DropCounter
 from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
@@ -132,6 +133,35 @@ class BusObserver(can.Listener):
         #: Why this observer stopped receiving (a bus that stayed broken, a listener that
         #: failed), or None: a watch that stopped receiving is never a pass.
         self.receiver_failed: str | None = None
+        self._drops: DropCounter | None = None
+        self._dropped_at_close: int | None = None
+        #: The newest frame's own timestamp (the kernel's receive time on a live socket).
+        self.last_stamp = -math.inf
+        #: Frames that had reached the socket before the watch stopped but were never read
+        #: (set by whoever drained the socket after it: ``hil watch``).
+        self.unread_at_stop = 0
+
+    # -- what the receiver lost ------------------------------------------------------------------
+
+    def count_drops(self, bus: can.BusABC) -> None:
+        """Count the frames the kernel drops from ``bus``'s receive socket from now on: frames
+        this observer never sees (:mod:`hil.bus.drops`). Call :meth:`close_drops` before the
+        bus is shut down."""
+        self._drops = DropCounter(bus)
+
+    def close_drops(self) -> None:
+        """Read the drop count a last time (the bus is about to be shut down)."""
+        if self._drops is not None:
+            self._dropped_at_close = self._drops.read()
+            self._drops = None
+
+    @property
+    def receive_dropped(self) -> int | None:
+        """Frames the receiver's socket dropped unread so far, with those left unread in it at
+        the stop (:attr:`unread_at_stop`); None where the bus cannot tell (or no bus was given
+        to :meth:`count_drops`: a bus log)."""
+        dropped = self._drops.read() if self._drops is not None else self._dropped_at_close
+        return None if dropped is None else dropped + self.unread_at_stop
 
     # -- feeding -------------------------------------------------------------------------------
 
@@ -139,6 +169,7 @@ class BusObserver(can.Listener):
         """One frame seen on the bus (python-can ``Listener``)."""
         if self._errors.streak:
             self._errors.ok()
+        self.last_stamp = msg.timestamp
         if self.clock == "auto":
             # Decided once, on the first frame: one clock for the whole observation.
             wall = abs(float(msg.timestamp or 0.0) - time.time()) < 60.0

@@ -25,6 +25,7 @@ import can
 from rich.console import Console
 
 from hil.bus import multicast, open_bus
+from hil.bus.drops import queued_bytes, unread_before
 from hil.bus.open import opened_label
 from hil.checks import Verdict, verdict
 from hil.cli import console as cli_console
@@ -37,6 +38,9 @@ from hil.files import check_bus_log_name
 from hil.observer import BusObserver
 from hil.protocol import load_codec
 from hil.recorded import judge_record
+
+#: How long a stopped watch may go on reading what reached its socket before the stop.
+CATCH_UP_S = 10.0
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -85,7 +89,8 @@ class _Lines:
                 f"t={s.t_s:7.1f}s  frames {observer.frames}  setpoint {s.setpoint_lbf:6.2f}"
                 f"±{s.deadband_lbf:g}  measured {s.force_measured_lbf:6.2f}  estimate "
                 f"{s.estimate_lbf:6.2f} lbf  fill {s.fill_opens} vent {s.vent_opens} opens  "
-                f"missed {s.missed_replies}  controller {s.controller_state}", highlight=False)
+                f"missed {s.missed_replies}  controller {s.controller_state}"
+                + _dropped_so_far(observer), highlight=False)
 
     def close(self) -> None:
         self._stop.set()
@@ -110,6 +115,7 @@ def _run(args: argparse.Namespace) -> int:
     spec = opened_label(bus)  # with the bit rate it was opened at, wherever that came from
     observer = BusObserver(codec, description=spec)
     observer.limits = limits
+    observer.count_drops(bus)  # from before the first frame: a frame lost is never silent
     listeners: list[can.Listener] = [observer]
     try:
         logger = can.Logger(str(args.log)) if args.log else None
@@ -141,8 +147,14 @@ def _run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        stop_wall = time.time()
+        if not (stopped or observer.receiver_failed):
+            with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: stop now
+                _catch_up(observer, bus, stop_wall)
         view.close()
         notifier.stop()  # stops the listeners too: the log is complete
+        observer.unread_at_stop = unread_before(bus, stop_wall)
+        observer.close_drops()  # while the socket is still open
         # A bus whose other end has gone (a closed pty) fails to say goodbye: nothing to do.
         with contextlib.suppress(can.CanError, OSError):
             bus.shutdown()
@@ -154,6 +166,15 @@ def _run(args: argparse.Namespace) -> int:
     if observer.rejected:  # a stray datagram, a bad frame: counted, and the watch went on
         console.print("hil watch: rejected " + ", ".join(
             f"{kind}: {n}" for kind, n in sorted(observer.rejected.items())), highlight=False)
+    dropped = observer.receive_dropped
+    if dropped:
+        unread = observer.unread_at_stop
+        how = (f"{dropped - unread} by the kernel from this watch's full receive queue"
+               + (f", {unread} still queued when it stopped" if unread else ""))
+        console.print(f"[yellow]hil watch: {dropped} frames were dropped[/] unread ({how}): the "
+                      "watch fell behind the bus; they are not in what was judged"
+                      + (f" nor in {args.log}" if args.log else "") + ", so the watch cannot "
+                      "pass (docs/performance.md, Capture under flood)", highlight=False)
     if stopped:
         console.print(f"[yellow]hil watch: the receiver stopped[/]: {stopped}; what came after "
                       "was not seen, so the watch cannot pass", highlight=False)
@@ -162,13 +183,27 @@ def _run(args: argparse.Namespace) -> int:
                       "seen", highlight=False)
         return 2
     measurements = judge_record(observer.record(), limits, rejected=observer.rejected,
-                                has_true_force=False)
+                                receive_dropped=dropped, has_true_force=False)
     outcome = verdict(measurements)
     if stopped and outcome is Verdict.PASS:
         # What was seen passed, but not all of what happened was seen.
         outcome = Verdict.INCONCLUSIVE
     print_checks(console, measurements, outcome, show_estimate=True)
     return exit_code(outcome)
+
+
+def _catch_up(observer: BusObserver, bus: can.BusABC, stop_wall: float) -> None:
+    """Let the receive thread read what reached the socket before ``stop_wall`` (a watch that
+    fell behind has up to a second of frames queued), for at most :data:`CATCH_UP_S`."""
+    give_up = time.monotonic() + CATCH_UP_S
+    while (observer.last_stamp < stop_wall and (queued_bytes(bus) or 0) > 0
+           and observer.receiver_failed is None and time.monotonic() < give_up):
+        time.sleep(0.01)
+
+
+def _dropped_so_far(observer: BusObserver) -> str:
+    dropped = observer.receive_dropped
+    return f"  DROPPED {dropped} frames unread" if dropped else ""
 
 
 def _receiver_gone(notifier: can.Notifier, observer: BusObserver) -> str | None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ from types import MappingProxyType
 import can
 
 from hil.bus import hears_own_frames
+from hil.bus.drops import DropCounter, unread_before
 from hil.bus.health import ErrorStreak
 from hil.checks.builder import RecordBuilder
 from hil.checks.record import RunRecord
@@ -141,6 +143,9 @@ class LoopResult:
     watchdog_closes: int = 0  # Mode WATCHDOG ValveCmds closing both valves (never a reply)
     # LoadCell frames whose force the DBC cannot carry, packed raw (sensor.out_of_range)
     loadcells_packed_raw: int = 0
+    # Frames the kernel dropped from the bench's receive socket during the run (hil.bus.drops);
+    # None where the bus cannot tell (virtual: nothing is dropped; slcan: not known).
+    receive_dropped: int | None = None
 
 
 @dataclass(slots=True, eq=False)
@@ -304,6 +309,7 @@ class ClosedLoop:
         last_setpoint_t = -math.inf
         aborted = False
         wall_start = self._now()
+        drops = DropCounter(self.bus)
         self._run = run = _Run(builder, pairing, state, t0=wall_start,
                                wire_anchor=(0.0, wall_start))
         # A bus-fault seam (hil.faults.bus) says which LoadCell frames went out valid, and with
@@ -418,7 +424,17 @@ class ClosedLoop:
             own_frames_seen=run.own_frames_seen,
             watchdog_closes=pairing.watchdog_closes,
             loadcells_packed_raw=run.loadcells_packed_raw,
+            receive_dropped=self._receive_lost(drops),
         )
+
+    def _receive_lost(self, drops: DropCounter) -> int | None:
+        """Frames the kernel dropped from the bench's socket, and, in real time, those still
+        queued that came more than a period before the end: the loop had fallen behind reading
+        them, so they are missing from the record too (None: the bus cannot tell)."""
+        dropped = drops.read()
+        if dropped is None or self.options.fast:
+            return dropped
+        return dropped + unread_before(self.bus, time.time() - self.period_s)
 
     # -- plant ---------------------------------------------------------------------------------
 
