@@ -69,7 +69,11 @@ def session(runs: int, duration_s: float, warmup: int) -> dict:
     return {"runs": runs, "duration_s": duration_s, "warmup": warmup,
             "rss_after_warmup_mb": after_warmup, "rss_end_mb": rss[-1],
             "rss_max_mb": max(rss), "growth_mb": rss[-1] - after_warmup,
-            "growth_max_mb": max(rss[warmup:]) - after_warmup if runs > warmup else 0.0}
+            "growth_max_mb": max(rss[warmup:]) - after_warmup if runs > warmup else 0.0,
+            # Growth that levels off (the allocator's arenas filling) is not growth per run: the
+            # second half of the session says which it is.
+            "growth_first_half_mb": rss[(warmup + runs) // 2 - 1] - after_warmup,
+            "growth_second_half_mb": rss[-1] - rss[(warmup + runs) // 2 - 1]}
 
 
 def main() -> int:
@@ -92,7 +96,9 @@ def main() -> int:
     print(f"{figures['runs']} hil_run tests of {figures['duration_s']:g} s simulated in one "
           f"pytest session: RSS {figures['rss_after_warmup_mb']:.1f} MB after "
           f"{figures['warmup']}, {figures['rss_end_mb']:.1f} MB at the end (max "
-          f"{figures['rss_max_mb']:.1f}): growth {figures['growth_mb']:+.2f} MB "
+          f"{figures['rss_max_mb']:.1f}): growth {figures['growth_mb']:+.2f} MB (first half "
+          f"{figures['growth_first_half_mb']:+.2f}, second half "
+          f"{figures['growth_second_half_mb']:+.2f}) "
           f"(target <= 5 MB: {'met' if figures['growth_mb'] <= 5 else 'NOT met'})")
     return 0
 
