@@ -52,13 +52,32 @@ def board(tmp_path):
         stub.wait(10)
 
 
-def _session(folder: Path, board: str, *clock: str) -> tuple[subprocess.CompletedProcess, Path]:
-    """The page's files in ``folder`` (empty), ``hil config``, then the page's pytest command
-    with ``clock`` added; returns pytest's result and the reset hook's log."""
+#: The page's test runs 30 s and 60 s of real time. The real-time session below runs the same
+#: test with shorter runs (a 10 s paper-step run passes as a 60 s one does: the square wave's
+#: first step is at 52.5 s): what it proves (the bench config's clock and controller, the reset
+#: hook before each run, every run's files, a real-time pass over slcan) does not need the
+#: length, and the page's test as written, 30 s and 60 s, passes in lock-step in
+#: test_the_first_session_passes_in_simulated_time.
+REAL_TIME_DURATIONS = {"duration_s=30": "duration_s=6", "duration_s=60": "duration_s=10"}
+
+
+def shortened(test: str) -> str:
+    """The page's test with :data:`REAL_TIME_DURATIONS`; fails if the page no longer has them."""
+    for written, short in REAL_TIME_DURATIONS.items():
+        assert test.count(written) == 1, f"docs/real-board.md's test has no single {written}"
+        test = test.replace(written, short)
+    return test
+
+
+def _session(folder: Path, board: str, *clock: str,
+             test: str | None = None) -> tuple[subprocess.CompletedProcess, Path]:
+    """The page's files in ``folder`` (empty; ``test`` instead of the page's test file when
+    given), ``hil config``, then the page's pytest command with ``clock`` added; returns
+    pytest's result and the reset hook's log."""
     folder.mkdir()
     (folder / "vbs-hil.toml").write_text(blocks("# vbs-hil.toml"))
     (folder / "conftest.py").write_text(blocks("# conftest.py"))
-    (folder / "test_board.py").write_text(blocks("# test_board.py"))
+    (folder / "test_board.py").write_text(test or blocks("# test_board.py"))
     resets = folder / "resets.log"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("CAN_", "VBS_"))}
     env["VBS_BOARD_RESET"] = shlex.join(
@@ -96,12 +115,14 @@ def test_the_first_session_passes_in_simulated_time(board, tmp_path):
     assert "2 passed" in result.stdout
 
 
+@pytest.mark.wallclock
 def test_the_first_session_of_docs_real_board(board, tmp_path):
-    """As written: real time against the board. The session's mechanics (the config read, the
-    hook run before each run, every file kept) always; the pass needs a machine that is not
-    overloaded, since the wall clock is what is judged."""
+    """As written, with shorter runs (:data:`REAL_TIME_DURATIONS`): real time against the board.
+    The session's mechanics (the config read, the hook run before each run, every file kept)
+    always; the pass needs a machine that is not overloaded, since the wall clock is what is
+    judged."""
     folder = tmp_path / "vbs-bench"
-    result, resets = _session(folder, board)
+    result, resets = _session(folder, board, test=shortened(blocks("# test_board.py")))
     output = result.stdout + result.stderr
     assert result.returncode in (0, 1), output  # ran: no usage or internal error
     assert re.search(r"\b2 (passed|failed)|1 passed, 1 failed|1 failed, 1 passed", output), output
