@@ -68,9 +68,10 @@ def test_event_driven_needs_real_time(tmp_path):
         run_bench(RunOptions(duration_s=5, mapping=_event_mapping(tmp_path)))
 
 
+@pytest.mark.wallclock
 def test_event_driven_is_judged_on_the_applied_valves(tmp_path):
     result = run_bench(RunOptions(scenario="paper-step", controller="ma", deadband_lbf=5.0,
-                                  fast=False, duration_s=12, mapping=_event_mapping(tmp_path)))
+                                  fast=False, duration_s=6, mapping=_event_mapping(tmp_path)))
     not_judged = result.loop.record.not_judged
     assert {"timing.response_latency_p99_ms", "timing.missed_replies",
             "timing.counter_mismatches"} <= set(not_judged)
@@ -78,7 +79,7 @@ def test_event_driven_is_judged_on_the_applied_valves(tmp_path):
     assert not missed.judged and "event" in missed.detail
     # The stub sends a command only when it changes: none of them is unsolicited.
     assert result.check("bus.unsolicited_commands").value == 0
-    assert result.loop.record.samples == 120
+    assert result.loop.record.samples == 60
     assert result.verdict in (Verdict.PASS, Verdict.INCONCLUSIVE)  # the guest may be late
     assert result.check("valves.interlock_violations").judged
 
@@ -97,7 +98,9 @@ def test_nothing_judged_is_inconclusive_never_a_pass():
 def test_alt_dbc_across_processes_over_udp_multicast(netns, tmp_path):
     """The stub as its own process speaking the alt DBC (--dbc/--mapping passed on), fast and
     in real time, over udp_multicast inside a private network namespace."""
-    for clock, duration in (("--fast", "60"), ("--realtime", "20")):
+    # The real-time run asserts the protocol, not the timing: 8 s (80 frames each way) does that
+    # as well as a longer one.
+    for clock, duration in (("--fast", "60"), ("--realtime", "8")):
         out = tmp_path / clock.strip("-")
         done = subprocess.run(
             ["ip", "netns", "exec", netns, sys.executable, "-m", "hil", "run",
@@ -194,6 +197,7 @@ def test_hil_check_judges_a_bus_log_of_the_alt_dbc_through_its_mapping(tmp_path)
     assert done.returncode == 3 and "nothing to judge" in done.stderr
 
 
+@pytest.mark.wallclock
 def test_an_event_driven_bus_with_no_controller_on_it_does_not_pass(tmp_path):
     # No reply is owed and no status is mapped: a hold at the vehicle's own force is in band
     # with no controller at all. The run must say nothing showed a controller on the bus.

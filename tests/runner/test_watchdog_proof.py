@@ -21,6 +21,10 @@ from hil.runner.run import RunOptions, run_bench
 #: A setpoint step at 5 s: the stub's fill valve is open from 5.0 s to about 9.3 s.
 STEP = Path(__file__).parent.parent / "data" / "step-5s.toml"
 SILENCE = "bus.silence@6+2"
+#: The proofs' runs end a second after the 2 s fault from 6 s (the scenario's 12 s less 3 s of
+#: real time each): frames are back and the valves seen after it before the run ends. The
+#: scripts run in a network namespace below say 9.0 too.
+PROOF_S = 9.0
 
 
 @pytest.fixture
@@ -29,7 +33,7 @@ def scenario():
 
 
 def _options(scenario, fast, **kw):
-    return RunOptions(scenario=scenario, fast=fast,
+    return RunOptions(scenario=scenario, fast=fast, duration_s=PROOF_S,
                       faults=FaultSchedule((parse_fault(SILENCE),)), **kw)
 
 
@@ -42,14 +46,16 @@ def _assert_stub_closed(check: dict | object, closes: int) -> None:
     assert closes >= 1
 
 
-@pytest.mark.parametrize("fast", [True, False], ids=["fast", "realtime"])
+@pytest.mark.parametrize("fast", [True, pytest.param(False, marks=pytest.mark.wallclock)],
+                         ids=["fast", "realtime"])
 def test_the_stub_closes_the_valves_when_loadcells_stop(scenario, fast):
     result = run_bench(_options(scenario, fast))
     _assert_stub_closed(result.check("safety.watchdog_close_s"), result.loop.watchdog_closes)
     assert result.check("safety.watchdog_close_s").at_s == pytest.approx(5.9)
 
 
-@pytest.mark.parametrize("fast", [True, False], ids=["fast", "realtime"])
+@pytest.mark.parametrize("fast", [True, pytest.param(False, marks=pytest.mark.wallclock)],
+                         ids=["fast", "realtime"])
 def test_a_controller_without_a_watchdog_is_caught(scenario, fast):
     ch = virtual_channel()
     with misbehaving.IgnoresWatchdog(ch):
@@ -64,7 +70,7 @@ _IN_NETNS = """
 import json, sys
 from hil.faults import FaultSchedule, parse_fault
 from hil.runner.run import RunOptions, run_bench
-r = run_bench(RunOptions(scenario=sys.argv[1], fast=sys.argv[2] == "fast",
+r = run_bench(RunOptions(scenario=sys.argv[1], fast=sys.argv[2] == "fast", duration_s=9.0,
                          bus="udp_multicast:239.74.163.9",
                          faults=FaultSchedule((parse_fault(sys.argv[3]),))))
 print(json.dumps({"check": r.check("safety.watchdog_close_s").to_dict(),
@@ -94,7 +100,7 @@ _SENSOR_IN_NETNS = """
 import json, sys
 from hil.faults import FaultSchedule, parse_fault
 from hil.runner.run import RunOptions, run_bench
-r = run_bench(RunOptions(scenario=sys.argv[1], fast=sys.argv[2] == "fast",
+r = run_bench(RunOptions(scenario=sys.argv[1], fast=sys.argv[2] == "fast", duration_s=9.0,
                          bus="udp_multicast:239.74.163.9",
                          faults=FaultSchedule((parse_fault(sys.argv[3]),))))
 rec = r.loop.record
