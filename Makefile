@@ -18,8 +18,17 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# Two passes (docs/testing.md): everything but the wall-clock tests on TEST_WORKERS xdist
+# workers, then the tests marked wallclock (real time, latency, prompt stops, tmux terminals)
+# alone, one at a time, so that no other test's load is beside them. Both always run.
+TEST_WORKERS ?= 2
 test: lint
-	$(BIN)/pytest -q
+	@status=0; \
+	echo "$(BIN)/pytest -q -n $(TEST_WORKERS) -m 'not wallclock'"; \
+	$(BIN)/pytest -q -n $(TEST_WORKERS) -m 'not wallclock' || status=$$?; \
+	echo "$(BIN)/pytest -q -m wallclock"; \
+	$(BIN)/pytest -q -m wallclock || status=$$?; \
+	exit $$status
 
 # Real SocketCAN tests (tests/vcan) on vcan0 in a guest kernel under qemu; see docs/testing.md.
 test-vcan: $(STAMP)

@@ -51,6 +51,20 @@ def pytest_configure(config: pytest.Config) -> None:
         settings.load_profile(REPEATABLE)
 
 
+# -- the wall-clock tests: make test's serial pass -------------------------------------------
+#: Fixtures that make a test a wallclock one: a run in a private network namespace is a set of
+#: real processes over udp_multicast, most of them in real time.
+WALLCLOCK_FIXTURES = frozenset({"netns", "two_hosts"})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``wallclock`` every test that uses a network namespace (docs/testing.md: ``make
+    test`` runs the wallclock tests in a pass of their own, not beside an xdist worker)."""
+    for item in items:
+        if WALLCLOCK_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.wallclock)
+
+
 # -- private network namespaces (udp_multicast tests), one definition for every folder -------
 def _why_not() -> str | None:
     if os.geteuid() != 0:

@@ -177,6 +177,7 @@ def test_a_driver_that_is_not_installed_names_the_cause():
     assert info.value.__cause__ is not None
 
 
+@pytest.mark.wallclock
 def test_slcan_opens_without_python_cans_two_second_sleep():
     from firmware_stub.slcan_device import SlcanPtyBus
 

@@ -16,6 +16,9 @@ from conftest import HEIGHT, WIDTH
 from hil.recorded import load
 from hil.runner.run import RunOptions, run_bench
 
+#: Judged on the wall clock: make test's serial pass (docs/testing.md).
+pytestmark = pytest.mark.wallclock
+
 HIL = f"{shlex.quote(sys.executable)} -m hil"
 GROUP = "239.74.163.2"
 

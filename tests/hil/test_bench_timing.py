@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 from paper_signals import SAMPLE_PERIOD_S, bench_frames
 
+#: Judged on the wall clock: make test's serial pass (docs/testing.md).
+pytestmark = pytest.mark.wallclock
+
 
 @pytest.mark.realtime
 def test_the_controller_answers_within_the_frame_budget_in_real_time(hil_run):

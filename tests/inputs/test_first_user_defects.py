@@ -119,6 +119,7 @@ def test_progress_lines_in_a_pipe_stay_one_line_each(tmp_path):
     assert not any(line.startswith(" ") and "opens" in line for line in lines)
 
 
+@pytest.mark.wallclock
 @pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0,
                     reason="needs setpriv and root to drop CAP_SYS_NICE")
 def test_a_refused_sched_fifo_is_said_at_the_start_and_in_the_report(tmp_path):
@@ -170,6 +171,7 @@ def test_a_fast_runs_log_does_not_judge_the_modelled_latency(capsys, tmp_path):
     assert not re.search(r"\d\.\d+e[-+]\d", out), out
 
 
+@pytest.mark.wallclock
 def test_a_real_time_runs_log_judges_its_latency(capsys, tmp_path):
     run_bench(RunOptions(duration_s=2, out_dir=tmp_path / "rt", fast=False))
     _code, out, _err = hil_out(capsys, "check", tmp_path / "rt" / "bus.blf")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from conftest import run
 
 pytest_plugins = ["pytester"]
@@ -35,6 +36,7 @@ def test_play(hil_link, hil_options):
 """
 
 
+@pytest.mark.wallclock
 def test_fast_playback_is_lock_step_and_realtime_follows_the_timestamps(pytester):
     pytester.makepyfile(test_play=PLAY)
     fast = run(pytester, "-s")

@@ -35,6 +35,14 @@ pytest_plugins = ["pytester"]
 SPEC = "socketcan:can7"
 NOBODY = 65534
 
+@pytest.fixture(autouse=True)
+def _not_an_xdist_worker(monkeypatch):
+    """The holders below stand for another session, not a sibling xdist worker: under
+    ``make test``'s xdist pass the worker's variable would add "(xdist worker gwN)" to their
+    records."""
+    monkeypatch.delenv("PYTEST_XDIST_WORKER", raising=False)
+
+
 root_only = pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0,
                                reason="needs root to own files as another user")
 

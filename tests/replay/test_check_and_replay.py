@@ -130,6 +130,7 @@ def test_replay_of_frames_the_log_does_not_hold_is_a_setup_error(recorded, capsy
     assert code == 3 and "--frames 0x7FF: no frame of" in err
 
 
+@pytest.mark.wallclock
 def test_replay_sends_every_frame_in_order_fast_and_in_real_time(recorded, capsys):
     logged = list(can.LogReader(str(recorded)))
     channel = f"replay-{uuid.uuid4().hex[:8]}"
@@ -160,6 +161,7 @@ def test_replay_sends_every_frame_in_order_fast_and_in_real_time(recorded, capsy
     assert 0.5 < (loadcells[-1] - loadcells[0]) / (span - 0.01) < 2
 
 
+@pytest.mark.wallclock
 def test_replay_of_the_bench_side_drives_a_controller_that_a_bystander_judges(recorded):
     """The paper's use of a log: play the recorded load cell at a controller and watch it."""
     channel = f"replay-{uuid.uuid4().hex[:8]}"
@@ -191,6 +193,7 @@ def test_replay_of_the_bench_side_drives_a_controller_that_a_bystander_judges(re
     assert record.heartbeat_t_s.size >= 2
 
 
+@pytest.mark.wallclock
 def test_replay_stops_when_asked(recorded):
     channel = f"replay-{uuid.uuid4().hex[:8]}"
     stop = threading.Event()

@@ -5,12 +5,16 @@ always ended inconclusive, replay's own jitter against the bench's 1 ms self-che
 from __future__ import annotations
 
 import can
+import pytest
 
 from hil.checks import Outcome
 from hil.observer import BusObserver
 from hil.recorded import judge_record
 from hil.replay import replay
 from hil.runner.run import RunOptions, run_bench
+
+#: Judged on the wall clock: make test's serial pass (docs/testing.md).
+pytestmark = pytest.mark.wallclock
 
 
 def _replay_and_watch(out, attempt: int):

@@ -82,6 +82,7 @@ def _slcan(msg: can.Message) -> bytes:
     return f"t{msg.arbitration_id:03X}{msg.dlc}{bytes(msg.data).hex().upper()}\r".encode()
 
 
+@pytest.mark.wallclock
 def test_a_watcher_whose_receiver_died_does_not_pass(tmp_path):
     # A passing run, played to `hil watch` over an slcan pseudo-terminal as an adapter would
     # report it, in real time; then the adapter goes away (the pty closes) and every read
@@ -126,6 +127,7 @@ def test_a_watcher_whose_receiver_died_does_not_pass(tmp_path):
     assert ended_after_s < 15  # at once, not at --duration (30 s); typically under a second
 
 
+@pytest.mark.wallclock
 def test_a_replay_into_a_bus_that_stays_broken_stops_early(tmp_path):
     # The adapter goes away as the replay starts: every send fails from then on. Each failure
     # is counted, and the replay stops once they keep coming instead of playing the whole

@@ -219,6 +219,7 @@ def test_a_faulted_run_judged_again_from_its_files_gives_the_same_fail_safe_figu
     assert m.value == pytest.approx(result.check("safety.watchdog_close_s").value)
 
 
+@pytest.mark.wallclock
 def test_in_real_time_the_babbler_is_a_node_of_its_own_and_delays_are_on_the_wire(tmp_path):
     result = run(tmp_path, "bus.babble@1+2:rate_hz=200,frame_id=80", "bus.delay@1+2:delay_ms=30",
                  duration_s=4.0, fast=False)

@@ -155,6 +155,7 @@ def test_malformed_frames_are_counted_and_never_stop_the_loop():
     assert result.loop.record.samples == 200
 
 
+@pytest.mark.wallclock
 def test_realtime_run_keeps_wall_clock_and_measures_itself():
     result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, fast=False, duration_s=3))
     assert result.report["clock"] == "realtime"

@@ -50,6 +50,7 @@ def test_a_killed_controller_is_a_failure_at_the_window(tmp_path):
     assert 4.0 <= m.at_s < 6.0
 
 
+@pytest.mark.wallclock
 @pytest.mark.slow
 def test_a_paused_controller_misses_replies_and_answers_again_after(tmp_path):
     # Half a second: 10 missed in a row would be a controller that stopped answering.

@@ -27,6 +27,7 @@ def test_slcan_pty_fast_run_passes():
     assert result.check("timing.missed_replies").value == 0
 
 
+@pytest.mark.wallclock
 def test_killed_controller_is_reported_with_when_and_how():
     from hil.runner import controller as cut
 
@@ -67,6 +68,7 @@ def test_killed_controller_is_reported_with_when_and_how():
     assert result.check("timing.missed_replies").value > 5
 
 
+@pytest.mark.wallclock
 def test_ctrl_c_keeps_everything_recorded(tmp_path):
     out = tmp_path / "run"
     process = subprocess.Popen(

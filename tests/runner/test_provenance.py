@@ -73,6 +73,7 @@ def test_a_third_node_opening_fill_with_mode_watchdog_in_a_fast_run_is_reported(
         "bus.unsolicited_commands").value
 
 
+@pytest.mark.wallclock
 def test_a_third_node_opening_fill_with_mode_watchdog_in_real_time_is_reported():
     ch = channel()
     with misbehaving.WatchdogFiller(ch, every=5) as node:

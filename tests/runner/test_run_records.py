@@ -92,6 +92,7 @@ def alive(pid: int) -> bool:
 # -- run folders and verdicts -----------------------------------------------------------------
 
 
+@pytest.mark.wallclock
 def test_a_killed_run_leaves_no_earlier_verdict_and_loses_under_a_second(tmp_path, capsys):
     out = tmp_path / "X"
     assert run_bench(RunOptions(duration_s=30, out_dir=out)).verdict is Verdict.PASS
@@ -195,6 +196,7 @@ def test_two_runs_started_together_get_folders_of_their_own(tmp_path):
 # -- signals and crashes ----------------------------------------------------------------------
 
 
+@pytest.mark.wallclock
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
 def test_sigterm_and_sighup_stop_a_run_like_ctrl_c(tmp_path, sig, code):
     out = tmp_path / "run"

@@ -97,6 +97,7 @@ def test_sensor_fault_closes_valves_and_reports_fault(bench_and_node):
     assert reply.mode is ValveMode.REGULATE and reply.fill
 
 
+@pytest.mark.wallclock
 def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
     bench, node = bench_and_node(controller="kf", setpoint_lbf=0.0, deadband_lbf=1.0)
     warmup = kf_warmup_samples()  # the filter converges before it acts
@@ -132,6 +133,7 @@ def test_watchdog_trips_after_half_a_second_and_recovers(bench_and_node):
         assert not beats[0].watchdog_tripped and beats[0].state is ControllerState.RUN
 
 
+@pytest.mark.wallclock
 def test_watchdog_timing(bench_and_node):
     bench, _ = bench_and_node(controller="ma", setpoint_lbf=0.0)
     before = time.monotonic()  # the stub's 0.5 s run from its receipt, inside step()

@@ -27,6 +27,9 @@ from hil.protocol import WATCHDOG_S, ValveCmd, ValveMode, load_codec
 from hil.runner.loop import LoopOptions
 from hil.runner.run import RunOptions, run_bench
 
+#: Judged on the wall clock: make test's serial pass (docs/testing.md).
+pytestmark = pytest.mark.wallclock
+
 CODEC = load_codec()
 VALVE_CMD_ID = CODEC.frame_id(ValveCmd)
 ANSWERS = 20  # the controller answers this many LoadCells, then only its watchdog speaks
