@@ -119,6 +119,11 @@ def _difference(a, b) -> str:
             f"values {values}")
 
 
+# wallclock: the re-runs are compared on verdict and failed checks, which take in the stub's
+# reply latency as this host delivered it (hil.study.engine.WALL_CLOCK_CHECKS) even on the
+# simulated clock: beside an xdist worker a case failed timing.response_latency_p99_ms in one run
+# and passed in the other.
+@pytest.mark.wallclock
 @pytest.mark.slow
 def test_a_dask_worker_killed_mid_study_costs_no_case(cluster, tmp_path):
     from hil.runner.sweep import run_sweep
