@@ -132,6 +132,9 @@ def test_hil_run_limit_is_checked_like_watch_and_check(bench, capsys):
     assert list((bench / "work").iterdir()) == []
 
 
+# wallclock: a fast run whose controller is a process needs a pass, and the reply latency it is
+# judged on is the host's (hil.study.engine.WALL_CLOCK_CHECKS) even on the simulated clock.
+@pytest.mark.wallclock
 def test_the_bus_as_opened_is_in_the_report(bench, capsys):
     """slcan over the stub's pseudo-terminal, with the bit rate from the bench config: python-
     can's real slcan driver gets it, and report.json says so (not "python-can config")."""

@@ -95,6 +95,9 @@ def _session(folder: Path, board: str, *clock: str,
     return result, resets
 
 
+# wallclock: a fast run whose controller is a process needs a pass, and the reply latency it is
+# judged on is the host's (hil.study.engine.WALL_CLOCK_CHECKS) even on the simulated clock.
+@pytest.mark.wallclock
 def test_the_first_session_passes_in_simulated_time(board, tmp_path):
     """The page's files with the bench config's clock set to lock-step: the same board, the
     same hook and test, judged without the wall clock, so it passes on a loaded machine too.

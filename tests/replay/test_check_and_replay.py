@@ -209,6 +209,9 @@ def test_replay_stops_when_asked(recorded):
     assert returned - asked[0] < 1.0
 
 
+# wallclock: a fast run whose controller is a process needs a pass, and the reply latency it is
+# judged on is the host's (hil.study.engine.WALL_CLOCK_CHECKS) even on the simulated clock.
+@pytest.mark.wallclock
 def test_hil_devices_lists_what_is_here_and_what_works_anyway():
     result = subprocess.run([sys.executable, "-m", "hil", "devices", "--timeout", "2"],
                             capture_output=True, text=True, timeout=60)

@@ -18,6 +18,9 @@ from hil.checks import Outcome, Verdict
 from hil.runner.run import RunOptions, run_bench
 
 
+# wallclock: a fast run whose controller is a process needs a pass, and the reply latency it is
+# judged on is the host's (hil.study.engine.WALL_CLOCK_CHECKS) even on the simulated clock.
+@pytest.mark.wallclock
 def test_slcan_pty_fast_run_passes():
     result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, bus="slcan-pty",
                                   duration_s=40))
