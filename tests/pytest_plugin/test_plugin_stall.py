@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from conftest import run
 
 pytest_plugins = ["pytester"]
+#: The stall is real and the re-run must have none: never beside another test's load.
+pytestmark = pytest.mark.wallclock
 
 STALLED = """
 import json

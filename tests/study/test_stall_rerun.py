@@ -10,9 +10,14 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from hil.bus.lockstep import LockstepBus
 from hil.runner.run import STALL_RERUNS
 from hil.study.engine import StudyCase, execute_case
+
+#: The stall is real and the re-run must have none: never beside another test's load.
+pytestmark = pytest.mark.wallclock
 
 CASE = StudyCase("paper-step", "kf", 2.5, 0, {}, 20.0, 0)
 
