@@ -124,21 +124,35 @@ class RecordBuilder:
         self.loadcell_gap_max_s = math.nan
         self.loadcell_gap_at_s = math.nan
         self.loadcell_gaps: list[tuple[float, float]] = []
-        self._last_send: tuple[int, float] | None = None  # (sample index, wall clock)
+        self._last_send: tuple[int, float, float] | None = None  # (k, t_s, wall clock)
 
     def loadcell_sent(self, k: int, t_s: float, wall_s: float) -> None:
-        """Sample ``k``'s LoadCell left the bench at ``wall_s``: if sample ``k - 1``'s did too
-        (a fault's silence is meant), the wall-clock gap between them is one the controller's
-        watchdog saw."""
+        """Sample ``k``'s LoadCell left the bench at ``wall_s``. The wall-clock gap since the
+        last one that left is one the controller's watchdog saw, unless a fault kept the
+        samples between them off the wire for as long as the watchdog or more: then the silence
+        was meant (and ``safety.watchdog_close_s`` judges the close). A meant silence shorter
+        than the watchdog that a stall stretched past it is a gap like any other."""
         last = self._last_send
-        self._last_send = (k, wall_s)
-        if last is None or last[0] != k - 1:
+        self._last_send = (k, t_s, wall_s)
+        if last is None:
             return
-        gap = wall_s - last[1]
-        if not gap <= self.loadcell_gap_max_s:  # NaN before the first gap
-            self.loadcell_gap_max_s, self.loadcell_gap_at_s = gap, t_s
-        if gap >= GAP_NOTE_S and len(self.loadcell_gaps) < GAP_NOTES_MAX:
-            self.loadcell_gaps.append((t_s, gap))
+        if last[0] != k - 1 and t_s - last[1] >= WATCHDOG_S:
+            return
+        self._gap(t_s, wall_s - last[2])
+
+    def loadcell_stream_ended(self, t_s: float, wall_s: float) -> None:
+        """The run is over at ``wall_s``: the time since the last LoadCell left is a gap too (a
+        stall inside the last send, before the controller's clock read it, has no next frame to
+        show it); ``t_s`` is the run's end."""
+        last = self._last_send
+        if last is not None and t_s - last[1] < WATCHDOG_S:
+            self._gap(t_s, wall_s - last[2])
+
+    def _gap(self, t_s: float, gap_s: float) -> None:
+        if not gap_s <= self.loadcell_gap_max_s:  # NaN before the first gap
+            self.loadcell_gap_max_s, self.loadcell_gap_at_s = gap_s, t_s
+        if gap_s >= GAP_NOTE_S and len(self.loadcell_gaps) < GAP_NOTES_MAX:
+            self.loadcell_gaps.append((t_s, gap_s))
 
     @property
     def samples(self) -> int:

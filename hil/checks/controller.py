@@ -3,6 +3,7 @@ closes nothing called for (``controller.unprompted_watchdog_closes``)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -14,7 +15,6 @@ from hil.protocol.timing import WATCHDOG_S
 
 _FAILURES = SPECS["controller.failures"]
 _UNPROMPTED = SPECS["controller.unprompted_watchdog_closes"]
-_GAP = "timing.loadcell_gap_max_s"
 
 
 def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
@@ -26,21 +26,44 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
             unprompted_closes(record, lim)]
 
 
-def _prompted(record: RunRecord, gap_limit_s: float) -> list[tuple[float, float]]:
-    """The stretches of run time in which a watchdog close has a cause: a fault window (and a
+#: The fault kinds that can keep a controller from LoadCells it accepts (lost, late, corrupted,
+#: out of sequence or out of range, or the controller itself stopped): only their windows
+#: explain a watchdog close. A sensor's offset or a leaking valve does not.
+_STARVING_KINDS = frozenset({
+    "bus.silence", "bus.drop", "bus.delay", "bus.bad_crc", "bus.bad_dlc", "bus.counter_freeze",
+    "bus.counter_skip", "bus.reorder", "bus.babble", "bus.error_frames", "sensor.out_of_range"})
+
+
+def _prompted(record: RunRecord) -> list[tuple[float, float]]:
+    """The stretches of run time in which a watchdog close has a cause: before the first
+    LoadCell's answer, a window of a fault that can starve the controller of LoadCells (and a
     watchdog after it), a stretch without a valid LoadCell (:func:`hil.checks.failsafe.gaps`),
-    a gap in the bench's own LoadCells over ``gap_limit_s`` (a host stall: the bench's, judged
-    by ``timing.loadcell_gap_max_s``); each widened by two periods for the close's way back."""
+    a gap in the bench's own LoadCells of half the watchdog or more (a stall: the bench's,
+    ``timing.loadcell_gap_max_s`` says inconclusive); each widened by two periods for the
+    close's way back."""
     from hil.checks.failsafe import gaps
 
     slack = 2 * record.sample_period_s
     end = record.duration_s
-    spans = [(w.start_s - slack, (end if w.end_s is None else w.end_s) + WATCHDOG_S + slack)
-             for w in record.faults]
+    first = float(record.t_s[0]) if record.samples else end
+    spans = [(-math.inf, first + slack)]
+    spans += [(w.start_s - slack, (end if w.end_s is None else w.end_s) + WATCHDOG_S + slack)
+              for w in record.faults
+              if w.kind in _STARVING_KINDS or w.kind.startswith("controller.")]
     spans += [(a - slack, b + slack) for a, b in gaps(record)]
-    spans += [(t - gap - slack, t + gap + slack) for t, gap in record.loadcell_gaps
-              if gap > gap_limit_s]
+    spans += [(t - gap - slack, t + gap + slack) for t, gap in record.loadcell_gaps]
     return spans
+
+
+def closes_at_gaps(record: RunRecord) -> list[float]:
+    """The watchdog closes that came at a gap of half the watchdog or more in the bench's own
+    LoadCells: whatever the gap's length, the stall may have tripped them."""
+    closes = record.watchdog_close_t_s
+    if closes is None:
+        return []
+    slack = 2 * record.sample_period_s
+    return [float(c) for c in closes
+            if any(t - gap - slack <= c <= t + gap + slack for t, gap in record.loadcell_gaps)]
 
 
 def unprompted_closes(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
@@ -54,7 +77,15 @@ def unprompted_closes(record: RunRecord, lim: Mapping[str, Limit]) -> Measuremen
     if closes is None:
         return Measurement.unjudged(_UNPROMPTED.name, _UNPROMPTED.unit, lim[_UNPROMPTED.name],
                                     "not known: the record does not keep watchdog closes")
-    spans = _prompted(record, lim[_GAP].bound)
+    if math.isnan(record.loadcell_gap_max_s) and closes.size:
+        # A bystander's record or a bus log: a close may be a stall of the sender's host,
+        # which only the bench's own send times could tell from the controller's doing.
+        return Measurement.unjudged(
+            _UNPROMPTED.name, _UNPROMPTED.unit, lim[_UNPROMPTED.name],
+            f"not judged: {closes.size} watchdog close(s), and no send times of the bench's own "
+            "to tell a stall of its host from the controller's doing (a bystander's record or "
+            "a bus log)")
+    spans = _prompted(record)
     alone = [float(t) for t in np.asarray(closes, dtype=float)
              if not any(a <= t <= b for a, b in spans)]
     return _UNPROMPTED.judge(

@@ -9,7 +9,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from hil.checks.builder import GAP_NOTE_S
-from hil.checks.measurement import Limit, Measurement
+from hil.checks.controller import closes_at_gaps
+from hil.checks.measurement import Limit, Measurement, Outcome
 from hil.checks.record import RunRecord
 from hil.checks.specs import SPECS
 from hil.protocol.timing import WATCHDOG_S
@@ -124,6 +125,14 @@ def loadcell_gap(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:
             "not measured: the record has no wall-clock send times of the bench's own (a "
             "bystander's record or a bus log)")
     long = len(record.loadcell_gaps)
+    tripped = closes_at_gaps(record)
+    if tripped and _GAP.judge(gap, lim).outcome is not Outcome.FAIL:
+        # Under the limit, but the controller's watchdog closed at the gap: with its own
+        # scheduling on top, the stall may have tripped it; the run is not the one asked for.
+        return Measurement(_GAP.name, gap, _GAP.unit, lim[_GAP.name], Outcome.FAIL,
+                           tripped[0], f"a watchdog close at {tripped[0]:.2f} s came at a gap "
+                           f"of {GAP_NOTE_S:g} s or more in the bench's LoadCells: a stall of "
+                           "the host may have tripped it, so the run is not the one asked for")
     return _GAP.judge(
         gap, lim, at_s=record.loadcell_gap_at_s,
         detail="wall clock between two LoadCells sent one after the other (a fault's silence "

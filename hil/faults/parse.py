@@ -110,14 +110,28 @@ def faults_from_tables(tables: Any, source: str | None = None) -> tuple[FaultWin
     return tuple(windows)
 
 
-#: The longest ``bus.delay`` a fast run plays (half the controller's watchdog): see
-#: :func:`check_fits`.
-FAST_DELAY_MAX_S = WATCHDOG_S / 2
+#: The longest ``bus.delay`` a fast run plays, overlapping delays added (see :func:`check_fits`):
+#: with the bench's wait for a reply that does not come (``REPLY_TIMEOUT_S``, half the
+#: watchdog) it stays under ``timing.loadcell_gap_max_s``'s limit.
+FAST_DELAY_MAX_S = 0.1
+
+
+def _delay_at(schedule: Iterable[FaultWindow], window: FaultWindow) -> float:
+    """Seconds of delay ``window`` plays at its worst: its own and every overlapping one's."""
+    def overlaps(other: FaultWindow) -> bool:
+        end = math.inf if window.end_s is None else window.end_s
+        other_end = math.inf if other.end_s is None else other.end_s
+        return other.start_s < end and window.start_s < other_end
+
+    return sum(w.params["delay_ms"] for w in schedule
+               if w.kind == "bus.delay" and overlaps(w)) / 1e3
 
 
 def check_fits(schedule: FaultSchedule | Iterable[FaultWindow], duration_s: float,
                *, fast: bool = True) -> None:
-    """Refuse a window that begins after the run ends, or a real-time-only kind in a fast run."""
+    """Refuse a window that begins after the run ends, a real-time-only kind in a fast run, or a
+    delay a fast run cannot play."""
+    schedule = tuple(schedule)
     for window in schedule:
         if window.start_s >= duration_s:
             raise ConfigError(f"starts at {window.start_s:g} s, but the run lasts "
@@ -126,13 +140,13 @@ def check_fits(schedule: FaultSchedule | Iterable[FaultWindow], duration_s: floa
         if fast and catalogue()[window.kind].realtime_only:
             raise ConfigError("can only be played in real time (drop --fast)",
                               source=f"fault {window.spec()}")
-        if fast and window.kind == "bus.delay" and (
-                window.params["delay_ms"] / 1e3 > FAST_DELAY_MAX_S):
+        if fast and window.kind == "bus.delay" and _delay_at(schedule, window) > FAST_DELAY_MAX_S:
             # --fast holds each LoadCell for the delay in wall clock before it goes: a stream
             # delayed as a whole on a real bus becomes a silence before every frame, which a
             # controller's watchdog would close the valves for, frame after frame.
             raise ConfigError(
-                f"a delay over {FAST_DELAY_MAX_S * 1e3:g} ms cannot be played in --fast, where "
+                f"a delay over {FAST_DELAY_MAX_S * 1e3:g} ms (this window's with every delay "
+                "overlapping it) cannot be played in --fast, where "
                 "each LoadCell waits out the delay before it goes and the controller's watchdog "
                 f"({WATCHDOG_S:g} s) would take it for a lost sensor every frame; drop --fast "
                 "(real time delays the stream on the wire)", source=f"fault {window.spec()}",

@@ -395,6 +395,7 @@ class ClosedLoop:
             else:
                 if not opts.fast:
                     self._receive_until(run.t0 + samples * period)
+                builder.loadcell_stream_ended(samples * period, self._now())
             pairing.finish()
             self._advance_to(samples * period if not aborted else run.state.t_s)
         except KeyboardInterrupt:

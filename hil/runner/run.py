@@ -264,12 +264,17 @@ def run_unstalled(options: RunOptions, **kwargs: Any) -> RunResult:
     On the simulated clock a run is reproducible (its seed decides everything but the wall
     clock), so a run the host left alone judges what a stalled one could not; the result says
     how many runs it took (``report["stalled_runs"]``, the same folder holds the last). A run
-    stalled every time stays inconclusive; real time is never run again (its bus and its
-    controller's state are not the run's to replay)."""
+    stalled every time stays inconclusive; real time, an external controller (its state is not
+    the run's to reset) and a stopped run are never run again."""
     stalls = 0
+    stop = kwargs.get("stop")
+    # A board keeps its estimator and watchdog state from a stalled run: only the stub, which
+    # starts afresh with every run, can be run again.
+    again = options.fast and options.controller != "external"
     while True:
         result = run_bench(options, **kwargs)
-        if not (options.fast and stalled(result)) or stalls == STALL_RERUNS:
+        if not (again and stalled(result)) or stalls == STALL_RERUNS or (
+                stop is not None and stop.is_set()):
             break
         stalls += 1
     if stalls:

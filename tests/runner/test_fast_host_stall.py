@@ -183,3 +183,68 @@ def test_fast_refuses_a_bus_delay_its_watchdog_would_take_for_a_silence(capsys, 
     assert code == 3
     assert "bus.delay@5+2:delay_ms=600" in err and "drop --fast" in err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("kind", ["sensor.offset", "valve.slow", "chamber.leak",
+                                  "bus.duplicate"])
+def test_a_fault_that_cannot_starve_the_controller_explains_no_close(kind):
+    """Only a fault that can keep LoadCells from the controller excuses its watchdog."""
+    from hil.faults import FaultWindow
+
+    record = fast_run(TickingClock(), eager_at=120)[2].record
+    record.faults = (FaultWindow(kind, 11.0, 11.5),)
+    checks = {m.name: m for m in evaluate(record)}
+    assert checks["controller.unprompted_watchdog_closes"].value == 1
+    assert verdict(list(checks.values())) is Verdict.FAIL
+
+
+def test_a_stall_that_stretches_a_short_silence_past_the_watchdog_is_a_gap():
+    """Samples a fault kept off the wire for less than the watchdog: the wall-clock time
+    across them is a gap, so a stall there is the bench's, not a silence the run meant."""
+    from hil.checks.builder import RecordBuilder
+
+    builder = RecordBuilder("fast", 0.1, 1.0, 10.0)
+    builder.loadcell_sent(10, 1.0, 100.0)
+    builder.loadcell_sent(14, 1.4, 100.65)  # 0.3 s meant off the wire, 0.65 s on the clock
+    assert builder.loadcell_gap_max_s == pytest.approx(0.65)
+    builder.loadcell_sent(30, 3.0, 100.66)  # 1.6 s meant: a silence the run asked for
+    assert builder.loadcell_gap_max_s == pytest.approx(0.65) and len(builder.loadcell_gaps) == 1
+
+
+def test_a_stall_inside_the_last_send_is_a_gap():
+    """Reading some 2300 is in the last sample's send: no next frame shows it, the run's end
+    does, and the stub's close there is the stall's (inconclusive), not the controller's."""
+    clean = TickingClock()
+    fast_run(clean)
+    outcome, checks, _ = fast_run(TickingClock(stall_at=clean.reads - 4, stall_s=0.6))
+    assert checks["timing.loadcell_gap_max_s"].outcome is Outcome.FAIL
+    assert checks["controller.unprompted_watchdog_closes"].value == 0
+    assert outcome is Verdict.INCONCLUSIVE
+
+
+def test_a_close_at_a_gap_under_the_limit_is_still_the_stalls():
+    """A bench gap of half the watchdog or more with a watchdog close at it: the controller's own
+    scheduling on top may have made it a trip, so the run is inconclusive, never the
+    controller's failure and never a pass."""
+    record = fast_run(TickingClock(), eager_at=120)[2].record
+    record.loadcell_gaps = ((12.0, 0.3),)
+    record.loadcell_gap_max_s, record.loadcell_gap_at_s = 0.3, 12.0
+    checks = {m.name: m for m in evaluate(record)}
+    assert checks["timing.loadcell_gap_max_s"].outcome is Outcome.FAIL
+    assert checks["controller.unprompted_watchdog_closes"].value == 0
+    assert verdict(list(checks.values())) is Verdict.INCONCLUSIVE
+
+
+def test_a_bystanders_record_does_not_blame_a_close_on_the_controller():
+    record = fast_run(TickingClock(), eager_at=120)[2].record
+    record.loadcell_gap_max_s = float("nan")
+    record.loadcell_gaps = ()
+    check = {m.name: m for m in evaluate(record)}["controller.unprompted_watchdog_closes"]
+    assert not check.judged and "bystander" in check.detail
+
+
+def test_fast_adds_up_overlapping_delays(capsys, tmp_path):
+    code = hil_main(["run", "--fault", "bus.delay@5+2:delay_ms=60", "--fault",
+                     "bus.delay@6+2:delay_ms=60", "--duration", "10", "--no-dashboard",
+                     "--out", str(tmp_path / "run")])
+    assert code == 3 and "overlapping" in capsys.readouterr().err
