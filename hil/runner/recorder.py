@@ -35,6 +35,8 @@ from hil.trace import BOOL_COLUMNS, COLUMNS, INDEX, TRACE_COLUMNS, TraceRow
 
 TRACE_NAME = "trace.csv"
 REPORT_NAME = "report.json"
+#: The bus log's BLF container size (python-can's default is 128 KiB); see :class:`Recorder`.
+BLF_CONTAINER_BYTES = 32 * 1024
 #: The HTML report ``hil run`` and ``hil report`` write beside the files (``hil.report``).
 HTML_NAME = "report.html"
 #: The longest wall time between two hand-overs of the trace and bus log to the OS.
@@ -113,6 +115,11 @@ class Recorder:
         self._trace = csv.writer(self._trace_file)
         self._trace.writerow(TRACE_COLUMNS)
         self._bus_log = can.Logger(str(self.bus_log_path))
+        if hasattr(self._bus_log, "max_container_size"):
+            # A BLF container is compressed on the thread that fills it, the loop's: python-can's
+            # 128 KiB took 1.3 ms at worst on a quiet machine (5 ms loaded, under a 2.3 ms guard
+            # before each deadline); a quarter of it, 0.46 ms, for a file 4 % larger.
+            self._bus_log.max_container_size = BLF_CONTAINER_BYTES
         self._flush_interval_s = flush_interval_s
         self._flush_at = time.perf_counter() + flush_interval_s
         self._closed = False
