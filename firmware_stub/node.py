@@ -46,6 +46,7 @@ from firmware_stub.controllers import (
     make_estimator,
     valve_command,
 )
+from hil.bus.health import SPIN_AFTER_S
 from hil.errors import BusError
 from hil.protocol import (
     HEARTBEAT_S,
@@ -345,6 +346,10 @@ class ControllerLogic:
         return self.codec.encode(frame)
 
 
+#: Receive errors in a row after which the node waits 10 ms before it tries again.
+_BACKOFF_AFTER_ERRORS = 3
+
+
 class ControllerNode:
     """The stub controller on a bus: :meth:`start` on a thread, or :meth:`run` in the foreground.
 
@@ -469,7 +474,7 @@ class ControllerNode:
 
     def _loop(self) -> None:
         bus, logic, clock, lock, stop = self.bus, self.logic, self._clock, self._lock, self._stop
-        failures = 0
+        failures, first_failure = 0, 0.0
         while not stop.is_set():
             with lock:
                 due = logic.on_tick(clock())
@@ -491,7 +496,13 @@ class ControllerNode:
                     log.error("%s", self.error)
                     return
                 log.warning("receive error on %s (continuing): %r", bus.channel_info, error)
-                stop.wait(0.01)
+                if failures == 1:
+                    first_failure = clock()
+                if failures >= _BACKOFF_AFTER_ERRORS and clock() - first_failure >= SPIN_AFTER_S:
+                    # Errors that keep coming are a failing transport: spare the CPU. A burst
+                    # of bad datagrams (strays queued in the socket) is not: waiting after each
+                    # put the stub 100 ms behind its LoadCells.
+                    stop.wait(0.01)
                 continue
             failures = 0
             if msg is None:

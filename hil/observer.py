@@ -200,7 +200,7 @@ class BusObserver(can.Listener):
             self.receiver_failed = (
                 f"the bus stayed broken from {self.elapsed_s():.1f} s: {errors.streak} "
                 f"errors in a row over {errors.broken_for_s:.2f} s, the last: {_why(exc)}")
-        elif errors.streak >= errors.after_errors:
+        elif errors.spinning:
             # A broken port raises at once, every call: do not spin the receive thread on it
             # (this runs on that thread) while the streak decides.
             time.sleep(_ERROR_BACKOFF_S)

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 BROKEN_AFTER_S = 0.5
 #: ... and how many of them at least (a dead pseudo-terminal raises thousands a second).
 BROKEN_AFTER_ERRORS = 10
+#: How long errors must keep coming before a receiver rests between tries (ErrorStreak.spinning).
+SPIN_AFTER_S = 0.05
 
 
 @dataclass(slots=True)
@@ -61,6 +63,14 @@ class ErrorStreak:
         self.streak += 1
         self._last_s = now_s
         return self.streak >= self.after_errors and now_s - self._since_s >= self.after_s
+
+    @property
+    def spinning(self) -> bool:
+        """Errors have kept coming for :data:`SPIN_AFTER_S` (``after_errors`` of them at least):
+        a transport that raises at once, every call, which a receiver should not spin on. A
+        backlog of bad datagrams read in a burst (strays queued before a run) is not: each of
+        them is a frame read, and waiting after each put a reply 140 ms late."""
+        return self.streak >= self.after_errors and self.broken_for_s >= SPIN_AFTER_S
 
     @property
     def broken_for_s(self) -> float:

@@ -68,9 +68,9 @@ REMEMBER_SENT = 1024
 #: it. python-can's writers make it channel 1 in BLF and ASC and ``can0`` in candump's ``.log``
 #: (so ``canplayer vcan0=can0`` replays all of it), and read it back as 0 (``can0``).
 LOG_CHANNEL = 0
-#: Once receive errors come in a row (``ErrorStreak.after_errors``), rest this long between
-#: tries: a broken transport raises at once, and the loop must not spin on it until it is taken
-#: as broken.
+#: Once receive errors keep coming (``ErrorStreak.spinning``), rest this long between tries: a
+#: broken transport raises at once, and the loop must not spin on it until it is taken as
+#: broken.
 _ERROR_BACKOFF_S = 0.005
 
 
@@ -559,7 +559,7 @@ class ClosedLoop:
                 if self._bus_error(streak, error):
                     return None
                 timeout = deadline - self._now()
-                if streak.streak >= streak.after_errors and timeout > 0:
+                if streak.spinning and timeout > 0:
                     self.clock.sleep(min(_ERROR_BACKOFF_S, timeout))
                     timeout = deadline - self._now()
                 if timeout <= 0:

@@ -14,7 +14,7 @@ import time
 import can
 import pytest
 
-from hil.bus.health import BROKEN_AFTER_ERRORS, BROKEN_AFTER_S, ErrorStreak
+from hil.bus.health import BROKEN_AFTER_ERRORS, BROKEN_AFTER_S, SPIN_AFTER_S, ErrorStreak
 from hil.checks import Verdict
 from hil.runner.run import RunOptions, run_bench
 
@@ -69,6 +69,22 @@ def test_errors_that_keep_coming_are_a_broken_bus():
     # Nor are a few errors over a long time.
     few = ErrorStreak()
     assert not any(few.error(0.1 * i) for i in range(BROKEN_AFTER_ERRORS - 1))
+
+
+def test_a_burst_of_bad_datagrams_is_read_on_without_rest_and_lasting_errors_are_not():
+    """A receiver rests between tries only on errors that keep coming (``spinning``): a backlog
+    of strays queued in the socket, read at once, must not delay the reply behind them (a rest
+    after each put the first reply of a run 140 ms late, tests/bus/test_stray_datagrams.py)."""
+    backlog = ErrorStreak()
+    for i in range(50):
+        backlog.error(1e-5 * i)  # 50 strays read in half a millisecond
+    assert backlog.streak == 50 and not backlog.spinning
+    dead = ErrorStreak()
+    t = 0.0
+    while not dead.spinning:
+        dead.error(t)
+        t += 20e-6
+    assert SPIN_AFTER_S <= t < SPIN_AFTER_S + 1e-3
 
 
 def test_errors_far_apart_are_separate_bad_frames_to_a_listener():
