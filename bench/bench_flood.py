@@ -30,11 +30,12 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+
+from netns import private_namespace  # noqa: E402 (after the path it is found on)
 
 GROUP = "239.74.163.11"
 FLOOD_ID = 0x7F0
@@ -92,78 +93,66 @@ def _gaps(seqs: set[int], sent: int) -> str:
 
 
 def one(mode: str, rate: float, seconds: float, hogs: int = 0) -> dict:
-    name = f"hil-flood-{uuid.uuid4().hex[:8]}"
-
-    def ip(*args: str) -> str:
-        return subprocess.run(["ip", *args], check=True, capture_output=True, text=True,
-                              timeout=30).stdout
-
     hogging: list[subprocess.Popen] = []
-    ip("netns", "add", name)
     try:
-        ip("-n", name, "link", "set", "lo", "up")
-        ip("-n", name, "link", "set", "lo", "multicast", "on")
-        ip("-n", name, "route", "add", "224.0.0.0/4", "dev", "lo")
-        links = ip("-n", name, "-o", "link")
-        assert [line.split(":")[1].strip() for line in links.splitlines()] == ["lo"]
-        prefix = ["ip", "netns", "exec", name]
-        with tempfile.TemporaryDirectory() as tmp:
-            if mode == "watch":
-                log = Path(tmp) / "flood.blf"
-                argv = [HIL, "watch", "--bus", f"udp_multicast:{GROUP}", "--no-dashboard",
-                        "--duration", str(seconds + 4), "--log", str(log)]
-            else:
-                log = Path(tmp) / "run" / "bus.blf"
-                argv = [HIL, "run", "--realtime", "--no-dashboard", "--bus",
-                        # 20 s over: the run's first line comes some seconds into it (the
-                        # stub's start), and a flood that outlasts the run loses its end.
-                        f"udp_multicast:{GROUP}", "--duration", str(seconds + 20), "--out",
-                        str(Path(tmp) / "run")]
-            # CPU-bound processes beside it, as other work on a shared machine (ended by pid).
-            hogging.extend(subprocess.Popen([sys.executable, "-c", "while True: pass"])
-                           for _ in range(hogs))
-            # Unbuffered: its first line must come when it is printed, not 8 kB later (the
-            # run's "t=" line came seconds late, the flood outlasted the run, and its last
-            # frames, sent after the run had ended, counted as lost).
-            receiver = subprocess.Popen([*prefix, *argv], stdout=subprocess.PIPE,
-                                        stderr=subprocess.STDOUT, text=True,
-                                        env={**os.environ, "PYTHONUNBUFFERED": "1"})
-            # Flood only once the receiver's socket is open (its first line; a run's first
-            # sample), or the frames sent before it are lost to it and to no count at all.
-            marker = "hil watch:" if mode == "watch" else "t="
-            head = []
-            while not (line := receiver.stdout.readline()).startswith(marker):
-                head.append(line)
-                if not line:
-                    raise RuntimeError(f"{mode}: the receiver ended first: {''.join(head)}")
-            time.sleep(0.5)
-            sender = subprocess.run([*prefix, sys.executable, __file__, "--flood", "--rate",
-                                     str(rate), "--seconds", str(seconds)],
-                                    capture_output=True, text=True, timeout=seconds + 60)
-            sent = json.loads(sender.stdout.strip().splitlines()[-1])
-            out, _ = receiver.communicate(timeout=seconds + 120)
-            _end(hogging)
-            frames, seqs = _logged(log)
-            distinct = len(seqs)
-            said = re.search(r"hil watch: (\d+) frames were dropped", out)
-            figures = {"mode": mode, "sent": sent["sent"], "send_s": sent["seconds"],
-                       "logged": frames, "distinct": distinct, "exit": receiver.returncode,
-                       "dropped": int(said.group(1)) if said else 0,
-                       "gaps": _gaps(seqs, sent["sent"]),
-                       "tail": out.strip().splitlines()[-3:]}
-            if mode == "bench":
-                report = json.loads((Path(tmp) / "run" / "report.json").read_text())
-                checks = {c["name"]: c for c in report["checks"]}
-                figures["lateness_p99_us"] = checks["timing.bench_schedule_error_p99_us"][
-                    "value"]
-                figures["missed"] = checks["timing.missed_replies"]["value"]
-                figures["missed_bench_late"] = checks["timing.missed_while_bench_late"]["value"]
-                figures["verdict"] = report["verdict"]
-                figures["dropped"] = report["bus"].get("receive_dropped")
-            return figures
+        with private_namespace("hil-flood") as name:
+            prefix = ["ip", "netns", "exec", name]
+            with tempfile.TemporaryDirectory() as tmp:
+                if mode == "watch":
+                    log = Path(tmp) / "flood.blf"
+                    argv = [HIL, "watch", "--bus", f"udp_multicast:{GROUP}", "--no-dashboard",
+                            "--duration", str(seconds + 4), "--log", str(log)]
+                else:
+                    log = Path(tmp) / "run" / "bus.blf"
+                    argv = [HIL, "run", "--realtime", "--no-dashboard", "--bus",
+                            # 20 s over: the run's first line comes some seconds into it (the
+                            # stub's start), and a flood that outlasts the run loses its end.
+                            f"udp_multicast:{GROUP}", "--duration", str(seconds + 20), "--out",
+                            str(Path(tmp) / "run")]
+                # CPU-bound processes beside it, as other work on a shared machine (ended by pid).
+                hogging.extend(subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                               for _ in range(hogs))
+                # Unbuffered: its first line must come when it is printed, not 8 kB later (the
+                # run's "t=" line came seconds late, the flood outlasted the run, and its last
+                # frames, sent after the run had ended, counted as lost).
+                receiver = subprocess.Popen([*prefix, *argv], stdout=subprocess.PIPE,
+                                            stderr=subprocess.STDOUT, text=True,
+                                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                # Flood only once the receiver's socket is open (its first line; a run's first
+                # sample), or the frames sent before it are lost to it and to no count at all.
+                marker = "hil watch:" if mode == "watch" else "t="
+                head = []
+                while not (line := receiver.stdout.readline()).startswith(marker):
+                    head.append(line)
+                    if not line:
+                        raise RuntimeError(f"{mode}: the receiver ended first: {''.join(head)}")
+                time.sleep(0.5)
+                sender = subprocess.run([*prefix, sys.executable, __file__, "--flood", "--rate",
+                                         str(rate), "--seconds", str(seconds)],
+                                        capture_output=True, text=True, timeout=seconds + 60)
+                sent = json.loads(sender.stdout.strip().splitlines()[-1])
+                out, _ = receiver.communicate(timeout=seconds + 120)
+                _end(hogging)
+                frames, seqs = _logged(log)
+                distinct = len(seqs)
+                said = re.search(r"hil watch: (\d+) frames were dropped", out)
+                figures = {"mode": mode, "sent": sent["sent"], "send_s": sent["seconds"],
+                           "logged": frames, "distinct": distinct, "exit": receiver.returncode,
+                           "dropped": int(said.group(1)) if said else 0,
+                           "gaps": _gaps(seqs, sent["sent"]),
+                           "tail": out.strip().splitlines()[-3:]}
+                if mode == "bench":
+                    report = json.loads((Path(tmp) / "run" / "report.json").read_text())
+                    checks = {c["name"]: c for c in report["checks"]}
+                    figures["lateness_p99_us"] = checks["timing.bench_schedule_error_p99_us"][
+                        "value"]
+                    figures["missed"] = checks["timing.missed_replies"]["value"]
+                    figures["missed_bench_late"] = checks["timing.missed_while_bench_late"]["value"]
+                    figures["verdict"] = report["verdict"]
+                    figures["dropped"] = report["bus"].get("receive_dropped")
+                return figures
     finally:
         _end(hogging)
-        subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
 
 
 def _end(processes: list[subprocess.Popen]) -> None:

@@ -27,7 +27,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +34,10 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+from netns import private_namespace  # noqa: E402 (after the path it is found on)
+
 GROUP = "239.74.163.9"
 PERIODIC_ID = 0x7F0
-
-
-def _ip(*args: str) -> str:
-    return subprocess.run(["ip", *args], check=True, capture_output=True, text=True,
-                          timeout=30).stdout
 
 
 def _stub_pids() -> list[int]:
@@ -145,41 +141,34 @@ def one(rate_hz: float, seconds: float, variant: str) -> dict:
     """A namespace, the observer and send_periodic in it, then the bench run in it."""
     from hil.protocol import LoadCell, load_codec
 
-    name = f"hil-rt-{uuid.uuid4().hex[:8]}"
-    _ip("netns", "add", name)
     procs = []
     try:
-        _ip("-n", name, "link", "set", "lo", "up")
-        _ip("-n", name, "link", "set", "lo", "multicast", "on")
-        _ip("-n", name, "route", "add", "224.0.0.0/4", "dev", "lo")
-        links = _ip("-n", name, "-o", "link")
-        assert [line.split(":")[1].strip() for line in links.splitlines()] == ["lo"]
-        inside = ["ip", "netns", "exec", name, sys.executable, __file__]
-        with tempfile.NamedTemporaryFile(suffix=".json") as stamps_file:
-            procs.append(subprocess.Popen([*inside, "--observe", stamps_file.name,
-                                           "--seconds", str(seconds + 8)]))
-            procs.append(subprocess.Popen([*inside, "--periodic", "--rate", str(rate_hz),
-                                           "--seconds", str(seconds + 6)]))
-            time.sleep(1.0)
-            run = subprocess.run([*inside, "--bench-run", variant, "--rate", str(rate_hz),
-                                  "--seconds", str(seconds)], capture_output=True, text=True,
-                                 timeout=seconds + 120)
-            if run.returncode:
-                raise RuntimeError(run.stderr[-2000:])
-            figures = json.loads(run.stdout.strip().splitlines()[-1])
-            for proc in procs:
-                proc.wait(timeout=seconds + 30)
-            stamps = json.loads(Path(stamps_file.name).read_text())
-        period = 1.0 / rate_hz
-        figures["bench_interval_p99_us"] = _interval_p99_us(
-            stamps[str(load_codec().frame_id(LoadCell))], period)
-        figures["periodic_interval_p99_us"] = _interval_p99_us(stamps[str(PERIODIC_ID)], period)
-        return figures
+        with private_namespace("hil-rt") as name:
+            inside = ["ip", "netns", "exec", name, sys.executable, __file__]
+            with tempfile.NamedTemporaryFile(suffix=".json") as stamps_file:
+                procs.append(subprocess.Popen([*inside, "--observe", stamps_file.name,
+                                               "--seconds", str(seconds + 8)]))
+                procs.append(subprocess.Popen([*inside, "--periodic", "--rate", str(rate_hz),
+                                               "--seconds", str(seconds + 6)]))
+                time.sleep(1.0)
+                run = subprocess.run([*inside, "--bench-run", variant, "--rate", str(rate_hz),
+                                      "--seconds", str(seconds)], capture_output=True, text=True,
+                                     timeout=seconds + 120)
+                if run.returncode:
+                    raise RuntimeError(run.stderr[-2000:])
+                figures = json.loads(run.stdout.strip().splitlines()[-1])
+                for proc in procs:
+                    proc.wait(timeout=seconds + 30)
+                stamps = json.loads(Path(stamps_file.name).read_text())
+            period = 1.0 / rate_hz
+            figures["bench_interval_p99_us"] = _interval_p99_us(
+                stamps[str(load_codec().frame_id(LoadCell))], period)
+            figures["periodic_interval_p99_us"] = _interval_p99_us(stamps[str(PERIODIC_ID)], period)
+            return figures
     finally:
         for proc in procs:
             if proc.poll() is None:
                 proc.kill()
-        subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
 
 
 def main() -> int:
