@@ -107,7 +107,11 @@ def run_1khz(duration_s: float, *, rate_hz: float = 1000.0, **clock_and_stub):
     the checks by name."""
     stall = {k: clock_and_stub.pop(k) for k in ("stall_at_s", "stall_s") if k in clock_and_stub}
     clock = SteppedClock(**stall)
-    bus = SteppedStub(clock, **clock_and_stub)
+    return _run(clock, SteppedStub(clock, **clock_and_stub), duration_s, rate_hz)
+
+
+def _run(clock: SteppedClock, bus: SteppedStub, duration_s: float, rate_hz: float):
+    """``bus``'s controller against ``paper-step`` at ``rate_hz`` in real time on ``clock``."""
     scenario = dataclasses.replace(load_scenario("paper-step"), duration_s=duration_s)
     base = load_plant_profile(scenario.plant)
     profile = dataclasses.replace(
@@ -181,20 +185,7 @@ class _ComesBack(SteppedStub):
 
 def _short_silence(from_s: float, for_s: float):
     clock = SteppedClock()
-    bus = _ComesBack(clock, from_s, for_s)
-    scenario = dataclasses.replace(load_scenario("paper-step"), duration_s=3.0)
-    base = load_plant_profile(scenario.plant)
-    profile = dataclasses.replace(
-        base, loadcell=dataclasses.replace(base.loadcell, sample_rate_hz=1000.0))
-    loop = ClosedLoop(scenario, PlantModel(profile, scenario.disturbances),
-                      LoadCell(profile.loadcell, np.random.default_rng(0)), bus, load_codec(),
-                      deadband_lbf=1.25, options=LoopOptions(fast=False), clock=clock)
-    try:
-        result = loop.run()
-    finally:
-        bus.shutdown()
-    measurements = evaluate(result.record)
-    return verdict(measurements), {m.name: m for m in measurements}, result
+    return _run(clock, _ComesBack(clock, from_s, for_s), 3.0, 1000.0)
 
 
 def test_a_dead_controller_stays_failed_when_the_bench_is_late_once_after():
