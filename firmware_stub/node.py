@@ -46,7 +46,7 @@ from firmware_stub.controllers import (
     make_estimator,
     valve_command,
 )
-from hil.bus.health import SPIN_AFTER_S
+from hil.bus.health import ErrorStreak
 from hil.errors import BusError
 from hil.protocol import (
     HEARTBEAT_S,
@@ -474,7 +474,8 @@ class ControllerNode:
 
     def _loop(self) -> None:
         bus, logic, clock, lock, stop = self.bus, self.logic, self._clock, self._lock, self._stop
-        failures, first_failure = 0, 0.0
+        failures = 0
+        streak = ErrorStreak(after_errors=_BACKOFF_AFTER_ERRORS)  # when to rest between tries
         while not stop.is_set():
             with lock:
                 due = logic.on_tick(clock())
@@ -496,15 +497,15 @@ class ControllerNode:
                     log.error("%s", self.error)
                     return
                 log.warning("receive error on %s (continuing): %r", bus.channel_info, error)
-                if failures == 1:
-                    first_failure = clock()
-                if failures >= _BACKOFF_AFTER_ERRORS and clock() - first_failure >= SPIN_AFTER_S:
+                streak.error(clock())
+                if streak.spinning:
                     # Errors that keep coming are a failing transport: spare the CPU. A burst
                     # of bad datagrams (strays queued in the socket) is not: waiting after each
                     # put the stub 100 ms behind its LoadCells.
                     stop.wait(0.01)
                 continue
             failures = 0
+            streak.ok()
             if msg is None:
                 continue
             try:

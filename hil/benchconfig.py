@@ -243,9 +243,15 @@ def _has_table(pyproject: Path) -> bool:
     import tomllib
 
     try:
-        data = tomllib.loads(pyproject.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        text = pyproject.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
         return False  # not ours to judge: pip and pytest will say what is wrong with it
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        # Broken, but with our table in it: passing over it would run the bench on defaults
+        # (the stub for the user's board, looser limits); loading it says what is wrong.
+        return f"[{'.'.join(PYPROJECT_TABLE)}" in text
     return isinstance(data.get("tool"), dict) and PYPROJECT_TABLE[1] in data["tool"]
 
 
@@ -294,7 +300,11 @@ def parse_bench_config(table: Mapping[str, Any], path: Path, prefix: str = "") -
                                    + ", ".join(choices))
             reader.put(config, key, value)
     if "out" in table:
-        reader.put(config, "out", base / reader.string(table["out"], "out"))
+        out = base / reader.string(table["out"], "out")
+        if out.exists() and not out.is_dir():
+            raise reader.error("out", f"{out} is a file; expected a folder (or a path not yet "
+                               "there) for the runs' output")
+        reader.put(config, "out", out)
     for key in ("dbc", "mapping"):
         if key in table:
             file = base / reader.string(table[key], key)

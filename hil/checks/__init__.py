@@ -122,6 +122,11 @@ def resolve_limits(
             )
         if isinstance(bound, bool) or not isinstance(bound, int | float) or math.isnan(bound):
             raise ConfigError(f"expected a number, got {bound!r}", field=f"limits.{name}")
+        if name == RECEIVE_DROPPED_CHECK and bound != limits[name].bound:
+            # A frame the receiver lost leaves the record incomplete, whatever a limit says:
+            # a loosened one would pass a run judged on part of what happened.
+            raise ConfigError("frames the receiver dropped always make a run inconclusive; "
+                              "this limit cannot be set", field=f"limits.{name}")
         limits[name] = Limit(limits[name].op, float(bound))
     return limits
 

@@ -26,19 +26,39 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
             unprompted_closes(record, lim)]
 
 
-#: The fault kinds that can keep a controller from LoadCells it accepts (lost, late, corrupted,
-#: out of sequence or out of range, or the controller itself stopped): only their windows
-#: explain a watchdog close. A sensor's offset or a leaking valve does not.
+#: The fault kinds that can keep a controller from LoadCells it accepts (lost, corrupted, out of
+#: sequence or out of range, or the controller itself stopped): only their windows explain a
+#: watchdog close. A sensor's offset or a leaking valve does not; a delay only if it is long
+#: enough to be a silence to a watchdog (:func:`_starving`).
 _STARVING_KINDS = frozenset({
-    "bus.silence", "bus.drop", "bus.delay", "bus.bad_crc", "bus.bad_dlc", "bus.counter_freeze",
+    "bus.silence", "bus.drop", "bus.bad_crc", "bus.bad_dlc", "bus.counter_freeze",
     "bus.counter_skip", "bus.reorder", "bus.babble", "bus.error_frames", "sensor.out_of_range"})
+
+
+def _starving(window) -> bool:
+    if window.kind == "bus.delay":
+        return window.params.get("delay_ms", 0.0) / 1e3 >= WATCHDOG_S / 2
+    return window.kind in _STARVING_KINDS or window.kind.startswith("controller.")
+
+
+def _gap_spans(record: RunRecord) -> list[tuple[float, float]]:
+    """Around every gap of half the watchdog or more in the bench's own LoadCells (widened by
+    two periods for a close's way back); past the last noted one if the list is full, since
+    the gaps after it went unnoted."""
+    from hil.checks.builder import GAP_NOTES_MAX
+
+    slack = 2 * record.sample_period_s
+    spans = [(t - gap - slack, t + gap + slack) for t, gap in record.loadcell_gaps]
+    if len(record.loadcell_gaps) >= GAP_NOTES_MAX:
+        spans.append((record.loadcell_gaps[-1][0], math.inf))
+    return spans
 
 
 def _prompted(record: RunRecord) -> list[tuple[float, float]]:
     """The stretches of run time in which a watchdog close has a cause: before the first
     LoadCell's answer, a window of a fault that can starve the controller of LoadCells (and a
     watchdog after it), a stretch without a valid LoadCell (:func:`hil.checks.failsafe.gaps`),
-    a gap in the bench's own LoadCells of half the watchdog or more (a stall: the bench's,
+    a gap in the bench's own LoadCells (:func:`_gap_spans`: a stall, the bench's,
     ``timing.loadcell_gap_max_s`` says inconclusive); each widened by two periods for the
     close's way back."""
     from hil.checks.failsafe import gaps
@@ -48,11 +68,9 @@ def _prompted(record: RunRecord) -> list[tuple[float, float]]:
     first = float(record.t_s[0]) if record.samples else end
     spans = [(-math.inf, first + slack)]
     spans += [(w.start_s - slack, (end if w.end_s is None else w.end_s) + WATCHDOG_S + slack)
-              for w in record.faults
-              if w.kind in _STARVING_KINDS or w.kind.startswith("controller.")]
+              for w in record.faults if _starving(w)]
     spans += [(a - slack, b + slack) for a, b in gaps(record)]
-    spans += [(t - gap - slack, t + gap + slack) for t, gap in record.loadcell_gaps]
-    return spans
+    return spans + _gap_spans(record)
 
 
 def closes_at_gaps(record: RunRecord) -> list[float]:
@@ -61,9 +79,8 @@ def closes_at_gaps(record: RunRecord) -> list[float]:
     closes = record.watchdog_close_t_s
     if closes is None:
         return []
-    slack = 2 * record.sample_period_s
-    return [float(c) for c in closes
-            if any(t - gap - slack <= c <= t + gap + slack for t, gap in record.loadcell_gaps)]
+    spans = _gap_spans(record)
+    return [float(c) for c in closes if any(a <= c <= b for a, b in spans)]
 
 
 def unprompted_closes(record: RunRecord, lim: Mapping[str, Limit]) -> Measurement:

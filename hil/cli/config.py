@@ -13,8 +13,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from hil.benchconfig import BenchConfig, load_bench_config
-from hil.cli.argtypes import seconds
+from hil.benchconfig import MAX_STUB_START_TIMEOUT_S, BenchConfig, load_bench_config
+from hil.cli.argtypes import bounded_float
 from hil.runner.controller import CONTROLLERS
 
 
@@ -34,7 +34,8 @@ def add_bench_arguments(parser: argparse.ArgumentParser, *, controller: bool = T
                            "unless the bench config says clock = \"realtime\")")
         group.add_argument("--realtime", dest="fast", action="store_const", const=False,
                            help="wall-clock real time")
-    parser.add_argument("--stub-timeout", type=seconds, default=None, metavar="S",
+    parser.add_argument("--stub-timeout", default=None, metavar="S",
+                        type=bounded_float(0.0, MAX_STUB_START_TIMEOUT_S, "s"),
                         help="how long the firmware stub process may take to come up (default: "
                         "the bench config's stub_start_timeout_s, else 60 s)")
 

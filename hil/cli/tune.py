@@ -8,8 +8,6 @@ SIGHUP (after stopping the workers, printing and writing ``--json`` for what fin
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import signal
 import time
 from pathlib import Path
@@ -309,11 +307,11 @@ def _run(args: argparse.Namespace) -> int:
             for line in below:
                 console.print(line)
         if args.json:
+            from hil.runner.recorder import write_json_atomically
+
             args.json.parent.mkdir(parents=True, exist_ok=True)
             # Whole or not at all: a signal while it is written leaves no half file.
-            scratch = args.json.with_name(f".{args.json.name}.{os.getpid()}.tmp")
-            scratch.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-            scratch.replace(args.json)
+            write_json_atomically(args.json, summary)
             console.print(f"written: {args.json}")
         if args.html and result.interrupted:
             console.print(f"{args.html} not written: interrupted (the report runs cases again)")

@@ -11,7 +11,7 @@ from __future__ import annotations
 from hil.protocol.frames import ControllerStatus, LoadCell, ValveCmd
 
 _REPLY_CHECKS = ("timing.response_latency_p99_ms", "timing.missed_replies",
-                 "timing.counter_mismatches")
+                 "timing.counter_mismatches", "timing.missed_while_bench_late")
 _ESTIMATE_CHECKS = ("estimate.max_overshoot_lbf", "estimate.max_settling_time_s",
                     "estimate.min_time_in_band", "estimate.rms_error_lbf",
                     "estimate.limit_cycle_segments")

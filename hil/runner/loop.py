@@ -401,6 +401,8 @@ class ClosedLoop:
         except KeyboardInterrupt:
             aborted = True
             pairing.finish()
+        # Frames that came after this are not the run's, so not the record's loss either.
+        receive_ended_wall = time.time()
         if run.bus_failure is not None:
             self.clock.sleep(0.2)  # the run is over: a dying process may now take its moment
         self._settle_bus_failure(final=True)
@@ -425,17 +427,17 @@ class ClosedLoop:
             own_frames_seen=run.own_frames_seen,
             watchdog_closes=pairing.watchdog_closes,
             loadcells_packed_raw=run.loadcells_packed_raw,
-            receive_dropped=self._receive_lost(drops),
+            receive_dropped=self._receive_lost(drops, receive_ended_wall),
         )
 
-    def _receive_lost(self, drops: DropCounter) -> int | None:
+    def _receive_lost(self, drops: DropCounter, ended_wall: float) -> int | None:
         """Frames the kernel dropped from the bench's socket, and, in real time, those still
         queued that came more than a period before the end: the loop had fallen behind reading
         them, so they are missing from the record too (None: the bus cannot tell)."""
         dropped = drops.read()
         if dropped is None or self.options.fast:
             return dropped
-        return dropped + unread_before(self.bus, time.time() - self.period_s)
+        return dropped + unread_before(self.bus, ended_wall - self.period_s)
 
     # -- plant ---------------------------------------------------------------------------------
 

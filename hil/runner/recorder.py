@@ -116,9 +116,9 @@ class Recorder:
         self._trace.writerow(TRACE_COLUMNS)
         self._bus_log = can.Logger(str(self.bus_log_path))
         if hasattr(self._bus_log, "max_container_size"):
-            # A BLF container is compressed on the thread that fills it, the loop's: python-can's
-            # 128 KiB took 1.3 ms at worst on a quiet machine (5 ms loaded, under a 2.3 ms guard
-            # before each deadline); a quarter of it, 0.46 ms, for a file 4 % larger.
+            # A BLF container is compressed on the thread that fills it, the loop's: a quarter of
+            # python-can's 128 KiB cuts that stall (before a 2.3 ms guard before each deadline)
+            # about threefold for a file 4 % larger (bench/bench_blf_container.py).
             self._bus_log.max_container_size = BLF_CONTAINER_BYTES
         self._flush_interval_s = flush_interval_s
         self._flush_at = time.perf_counter() + flush_interval_s

@@ -124,7 +124,8 @@ def run_sweep(
             store.close()
     ordered = [results[c.key] for c in cases if c.key in results]
     # The paper's verdicts are its own run's: the paper's scenario, whole, on the nominal plant.
-    paper_run = not merged and str(scenario) == "paper-step" and duration_s is None
+    paper_run = (not merged and str(scenario) == "paper-step" and duration_s is None
+                 and not limits)
     out = summarise(ordered, controllers, deadbands, nominal=paper_run)
     out.update({
         "scenario": scenario, "seeds": seeds, "root_seed": root_seed,

@@ -48,7 +48,25 @@ def _versions() -> dict[str, str]:
 
     import hil
 
-    return {"vbs-hil": hil.__version__, "numpy": np.__version__}
+    return {"vbs-hil": hil.__version__, "code": _code_digest(), "numpy": np.__version__}
+
+
+def _code_digest() -> str:
+    """SHA-256 of the bench's and the stub's Python sources: the version number stays the same
+    from commit to commit while what judges a case does not."""
+    import hashlib
+    from pathlib import Path
+
+    import firmware_stub
+    import hil
+
+    digest = hashlib.sha256()
+    for package in (hil, firmware_stub):
+        root = Path(package.__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            digest.update(str(path.relative_to(root.parent)).encode() + b"\0")
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
 
 
 def difference(theirs: dict[str, Any], ours: dict[str, Any]) -> str | None:

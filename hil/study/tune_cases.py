@@ -24,10 +24,11 @@ from hil.study.tune import CaseOutcome
 
 
 def _record_of(case: Any) -> RunRecord:
-    from hil.runner.run import run_bench
+    from hil.runner.run import run_unstalled
     from hil.study.engine import case_options
 
-    return run_bench(case_options(case)).loop.record
+    # As the case was judged: a run the host stalled is run again, not drawn as the controller's.
+    return run_unstalled(case_options(case)).loop.record
 
 
 def _finite(value: Any) -> float | None:

@@ -185,7 +185,7 @@ def test_fast_refuses_a_bus_delay_its_watchdog_would_take_for_a_silence(capsys, 
     assert not (tmp_path / "run").exists()
 
 
-@pytest.mark.parametrize("kind", ["sensor.offset", "valve.slow", "chamber.leak",
+@pytest.mark.parametrize("kind", ["sensor.offset", "valve.slow", "chamber.leak", "bus.delay",
                                   "bus.duplicate"])
 def test_a_fault_that_cannot_starve_the_controller_explains_no_close(kind):
     """Only a fault that can keep LoadCells from the controller excuses its watchdog."""
@@ -248,3 +248,25 @@ def test_fast_adds_up_overlapping_delays(capsys, tmp_path):
                      "bus.delay@6+2:delay_ms=60", "--duration", "10", "--no-dashboard",
                      "--out", str(tmp_path / "run")])
     assert code == 3 and "overlapping" in capsys.readouterr().err
+
+
+def test_a_delay_too_short_for_a_watchdog_explains_no_close():
+    from hil.faults import FaultWindow
+
+    record = fast_run(TickingClock(), eager_at=120)[2].record
+    record.faults = (FaultWindow("bus.delay", 11.0, 13.0, {"delay_ms": 1.0}),)
+    assert {m.name: m for m in evaluate(record)}[
+        "controller.unprompted_watchdog_closes"].value == 1
+
+
+def test_closes_after_the_noted_gaps_ran_out_are_the_stalls():
+    """The list of long gaps is bounded: a close after it is full may be at an unnoted stall,
+    so it is the bench's (inconclusive), never the controller's."""
+    from hil.checks.builder import GAP_NOTES_MAX
+
+    record = fast_run(TickingClock(), eager_at=120)[2].record
+    record.loadcell_gaps = tuple((0.001 * i, 0.3) for i in range(GAP_NOTES_MAX))
+    record.loadcell_gap_max_s, record.loadcell_gap_at_s = 0.3, 0.0
+    checks = {m.name: m for m in evaluate(record)}
+    assert checks["controller.unprompted_watchdog_closes"].value == 0
+    assert checks["timing.loadcell_gap_max_s"].outcome is Outcome.FAIL
