@@ -132,13 +132,14 @@ class RecordBuilder:
         samples between them off the wire for as long as the watchdog or more: then the silence
         was meant (and ``safety.watchdog_close_s`` judges the close). A meant silence shorter
         than the watchdog that a stall stretched past it is a gap like any other."""
+        # Once a sample in the loop: the common case (the next sample, no new longest gap, none
+        # to note) is settled here without a call.
         last = self._last_send
         self._last_send = (k, t_s, wall_s)
-        if last is None:
-            return
-        if last[0] != k - 1 and t_s - last[1] >= WATCHDOG_S:
-            return
-        self._gap(t_s, wall_s - last[2])
+        if last is not None and (last[0] == k - 1 or t_s - last[1] < WATCHDOG_S):
+            gap_s = wall_s - last[2]
+            if not (gap_s <= self.loadcell_gap_max_s and gap_s < GAP_NOTE_S):
+                self._gap(t_s, gap_s)
 
     def loadcell_stream_ended(self, t_s: float, wall_s: float) -> None:
         """The run is over at ``wall_s``: the time since the last LoadCell left is a gap too (a

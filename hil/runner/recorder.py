@@ -1,7 +1,10 @@
 """Writes a run to disk as it goes: ``trace.csv``, the bus log and ``report.json``.
 
 The bus log is written by python-can's own writers (the file suffix picks one: ``.blf``, ``.asc``,
-``.log``, ``.csv``, ...), so python-can's readers, ``cantools decode`` and CANoe can read it.
+``.log``, ``.csv``, ...), so python-can's readers, ``cantools decode`` and CANoe can read it; a
+``.blf`` by :class:`BusLogBLF`, python-can's BLF writer with a cheaper path for a run's frames and
+its containers compressed off the loop's thread. The trace is written by :class:`TraceWriter`,
+byte for byte what a ``csv.writer`` row a sample wrote, in batches.
 
 What a run folder promises (``docs/reliability.md``):
 
@@ -11,7 +14,8 @@ What a run folder promises (``docs/reliability.md``):
   report replaces the marker atomically when the run ends, with a digest of every file.
 - What was recorded survives a SIGKILL to within :data:`FLUSH_INTERVAL_S` (plus one sample):
   the trace and the bus log are handed to the OS at most that long apart, from the loop thread
-  right after a finished sample (the moment furthest from the next deadline), never per frame.
+  right after a finished sample (the moment furthest from the next deadline), never per frame
+  (the BLF container then closed is written by its thread a moment later).
   Everything is flushed and closed in :meth:`Recorder.close`, which the runner calls in a
   ``finally``: a Ctrl-C, SIGTERM or a dying controller loses nothing.
 """
@@ -21,13 +25,23 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import io
 import json
 import os
+import queue
+import re
+import struct
+import threading
 import time
+import zlib
+from collections.abc import Sequence
+from itertools import chain
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import can
+import numpy as np
+from can.io import blf
 
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultSchedule
@@ -71,6 +85,332 @@ def write_json_atomically(path: Path, document: dict[str, Any]) -> None:
         raise
 
 
+#: Rows formatted together (the loop's one burst of text: about 0.1-0.3 ms, whatever the rate).
+TRACE_BATCH_ROWS = 64
+# A row's numbers as csv.writer wrote them: a float by its repr (which round-trips exactly), a
+# boolean column as 0/1. The 13 floats' reprs are most of a row's cost; formatting a whole batch
+# with one %-operation is what saves the per-row Python work (bench/bench_trace_writer.py).
+_NUMBERS = ",".join("%d" if name in BOOL_COLUMNS else "%r" for name in COLUMNS) + ","
+_NCOLS = len(COLUMNS)
+# Anything but a finite number's characters (nan, inf, None, True, a string) sends the batch
+# down csv.writer's path, row by row, so that such a cell is written exactly as before.
+_NOT_A_NUMBER = re.compile(r"[^0-9.,e+\-\r\n]")
+_PLAIN_NAMES = re.compile(r"[A-Za-z0-9_.+:-]*")
+#: From this many rows a batch is formatted by column (:func:`_by_columns`).
+_BY_COLUMNS_ROWS = 256
+#: Rows formatted together in a fast run (its loop has no deadline to keep).
+FAST_TRACE_BATCH_ROWS = 4096
+_BOOL_SET = frozenset(_BOOL_INDEX)
+_NAN_SET = frozenset(_NAN_INDEX)
+_BOOL_TYPE, _FLOAT_TYPE = {bool}, {float}
+_BOOL_TEXT = {True: "1", False: "0"}
+
+
+class TraceWriter:
+    """``trace.csv``'s text, byte for byte what one ``csv.writer`` row a sample wrote, at a
+    fraction of the cost: the rows wait as the loop handed them over (one ``list.append``) and
+    are formatted :data:`TRACE_BATCH_ROWS` at a time. :meth:`flush` writes whatever waits.
+
+    Booleans are written 0/1 and the cells that may not exist (``estimate_lbf``, ``latency_s``,
+    ``fill_effective``, ``vent_effective``) empty when NaN; any other NaN reads ``nan``.
+
+    Args:
+        file: the open text file (``newline=""``); the header is written at once.
+        faults: the run's faults, named in the ``faults`` column at each sample.
+        batch_rows: rows formatted together.
+    """
+
+    def __init__(self, file: TextIO, faults: FaultSchedule | None = None,
+                 batch_rows: int = TRACE_BATCH_ROWS):
+        self._file = file
+        self._faults = faults or FaultSchedule()
+        self._batch_rows = batch_rows
+        self._rows: list[TraceRow] = []
+        self._csv_text = io.StringIO()
+        self._csv = csv.writer(self._csv_text)
+        self._names: dict[str, str] = {"": ""}
+        self._file.write(self._csv_line(TRACE_COLUMNS))
+
+    def add(self, row: TraceRow) -> None:
+        """One finished row (written at the latest by the next :meth:`flush`)."""
+        rows = self._rows
+        rows.append(row)
+        if len(rows) >= self._batch_rows:
+            self.write_waiting()
+
+    def write_waiting(self) -> None:
+        """Format the waiting rows and hand them to the file object (not yet to the OS)."""
+        rows = self._rows
+        n = len(rows)
+        if n:
+            self._file.write(format_rows(rows, self._faults, self))
+            del rows[:n]
+
+    def flush(self) -> None:
+        """Everything so far to the OS."""
+        self.write_waiting()
+        self._file.flush()
+
+    def close(self) -> None:
+        """Flush and close the file (the rows waiting are written first)."""
+        try:
+            self.flush()
+        finally:
+            self._file.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._file.closed
+
+    def _csv_line(self, cells: Sequence[Any]) -> str:
+        self._csv_text.seek(0)
+        self._csv_text.truncate()
+        self._csv.writerow(cells)
+        return self._csv_text.getvalue()
+
+    def csv_row(self, row: TraceRow, names: str) -> str:
+        """One row as the recorder wrote it with ``csv.writer`` (the reference, and the path
+        for a row :func:`format_rows` cannot write as plain numbers)."""
+        cells = list(row)
+        for i in _BOOL_INDEX:
+            cells[i] = 1 if cells[i] else 0
+        for i in _NAN_INDEX:
+            if cells[i] != cells[i]:
+                cells[i] = ""
+        cells.append(names)
+        return self._csv_line(cells)
+
+    def names_cell(self, names: str) -> str | None:
+        """The ``faults`` cell's text as csv writes it, or None where it needs quoting."""
+        cell = self._names.get(names)
+        if cell is None and _PLAIN_NAMES.fullmatch(names):
+            cell = self._names[names] = names
+        return cell
+
+
+def format_rows(rows: Sequence[TraceRow], faults: FaultSchedule, writer: TraceWriter) -> str:
+    """``rows`` as ``trace.csv``'s lines (see :class:`TraceWriter`)."""
+    n = len(rows)
+    if n >= _BY_COLUMNS_ROWS:
+        text = _by_columns(rows, faults, writer)
+        if text is not None:
+            return text
+    if not faults:
+        flat = tuple(chain.from_iterable(rows))
+        if len(flat) == n * _NCOLS:
+            try:
+                text = ((_NUMBERS + "\r\n") * n) % flat
+            except (TypeError, ValueError):
+                text = None
+            if text is not None and _NOT_A_NUMBER.search(text) is None:
+                return text
+    lines = []
+    for row in rows:
+        names = faults.names_at(row.t_s) if faults else ""
+        cell = writer.names_cell(names)
+        line = None
+        if cell is not None and len(row) == _NCOLS:
+            try:
+                line = _NUMBERS % row
+            except (TypeError, ValueError):
+                line = None
+            if line is not None and _NOT_A_NUMBER.search(line) is not None:
+                line = None
+        lines.append(writer.csv_row(row, names) if line is None else f"{line}{cell}\r\n")
+    return "".join(lines)
+
+
+def _by_columns(rows: Sequence[TraceRow], faults: FaultSchedule,
+                writer: TraceWriter) -> str | None:
+    """Many rows by column: a float column's repr is taken once per run of equal values (most
+    columns hold one value for seconds: the setpoint, the deadband, the weight, the air), which
+    is where a row's cost goes. Exact only for what it accepts: every float column's cells are
+    Python floats (a float64 array of them holds the very same values, so their reprs are the
+    cells' own) and every boolean column's are bools; anything else (an int, a numpy scalar,
+    None) and a faults cell that needs quoting return None, for the row-wise path."""
+    n = len(rows)
+    try:
+        columns = list(zip(*rows, strict=True))  # a row of another length: ValueError
+    except ValueError:
+        return None
+    if len(columns) != _NCOLS:
+        return None
+    texts: list[Sequence[str]] = []
+    for j, column in enumerate(columns):
+        kinds = set(map(type, column))
+        if j in _BOOL_SET:
+            if kinds != _BOOL_TYPE:
+                return None
+            texts.append(list(map(_BOOL_TEXT.__getitem__, column)))
+            continue
+        if kinds != _FLOAT_TYPE:
+            return None
+        values = np.fromiter(column, dtype=float, count=n)
+        bits = values.view(np.int64)  # equal bits, equal repr (-0.0 and 0.0 differ)
+        starts = np.flatnonzero(np.concatenate(([True], bits[1:] != bits[:-1])))
+        if 2 * len(starts) > n:  # mostly changing: no runs worth finding
+            text = list(map(repr, column))
+            if j in _NAN_SET and "nan" in text:
+                text = ["" if t == "nan" else t for t in text]
+        else:
+            runs = list(map(repr, values[starts].tolist()))
+            if j in _NAN_SET:
+                runs = ["" if t == "nan" else t for t in runs]
+            lengths = np.diff(np.append(starts, n))
+            text = np.repeat(np.array(runs, dtype=object), lengths).tolist()
+        texts.append(text)
+    if faults:
+        cells = [writer.names_cell(faults.names_at(t)) for t in columns[0]]
+        if None in cells:
+            return None
+        texts.append(cells)
+    else:
+        texts.append(("",) * n)
+    return "\r\n".join(map(",".join, zip(*texts, strict=True))) + "\r\n"
+
+
+# One classic CAN data frame's BLF object, as python-can's BLFWriter packs it in three structs
+# (object header, its v1 header, CAN_MESSAGE): the constant head once, the rest in one pack.
+_BLF_HEAD = (blf.OBJ_HEADER_BASE_STRUCT.pack(
+    b"LOBJ", blf.OBJ_HEADER_BASE_STRUCT.size + blf.OBJ_HEADER_V1_STRUCT.size, 1,
+    blf.OBJ_HEADER_BASE_STRUCT.size + blf.OBJ_HEADER_V1_STRUCT.size + blf.CAN_MSG_STRUCT.size,
+    blf.CAN_MESSAGE) + blf.OBJ_HEADER_V1_STRUCT.pack(blf.TIME_ONE_NANS, 0, 0, 0)[:-8])
+_BLF_TAIL = struct.Struct("<Q" + blf.CAN_MSG_STRUCT.format.lstrip("<"))
+_BLF_OBJECT_BYTES = len(_BLF_HEAD) + _BLF_TAIL.size
+
+
+class BusLogBLF(can.BLFWriter):
+    """python-can's BLF writer with a cheaper path for the frames a run logs: a classic CAN
+    data frame on an integer channel is packed in one call instead of three plus
+    ``channel2int``; every other frame goes through python-can's own code. With the same
+    ``compression_level`` and no ``compress_in_thread``, the file's bytes are python-can's for
+    the same frames (``tests/runner/test_recorder_files.py``).
+
+    Args:
+        file: the path.
+        compression_level: zlib's level for each container (python-can's default is -1, 6).
+        compress_in_thread: compress and write each full container on a thread of the
+            writer's own (zlib lets go of the GIL meanwhile), so that the thread that logs
+            frames never waits for zlib; :meth:`stop` waits for it.
+    """
+
+    def __init__(self, file: str, compression_level: int = -1,
+                 compress_in_thread: bool = False):
+        super().__init__(file, compression_level=compression_level)
+        self._containers: queue.SimpleQueue | None = None
+        self._worker: threading.Thread | None = None
+        self._worker_error: BaseException | None = None
+        if compress_in_thread:
+            self._containers = queue.SimpleQueue()
+            self._worker = threading.Thread(target=self._write_containers,
+                                            name="blf-containers", daemon=True)
+            self._worker.start()
+
+    def _flush(self) -> None:
+        """Close the open container: compress and write it (or hand it to the thread)."""
+        if self.file.closed:
+            return
+        error = self._worker_error
+        if error is not None:
+            raise error
+        buffer = b"".join(self._buffer)
+        if not buffer:
+            return
+        size = self.max_container_size
+        container = memoryview(buffer)[:size]
+        tail = buffer[size:]
+        self._buffer = [tail]
+        self._buffer_size = len(tail)
+        self.uncompressed_size += (blf.OBJ_HEADER_BASE_STRUCT.size
+                                   + blf.LOG_CONTAINER_STRUCT.size + len(container))
+        if self._containers is not None:
+            self._containers.put(container)
+        else:
+            self._write_container(container)
+
+    def _write_container(self, container: memoryview) -> None:
+        # python-can's container object, in one write instead of four
+        if self.compression_level:
+            data = zlib.compress(container, self.compression_level)
+            method = blf.ZLIB_DEFLATE
+        else:
+            data, method = bytes(container), blf.NO_COMPRESSION
+        obj_size = blf.OBJ_HEADER_BASE_STRUCT.size + blf.LOG_CONTAINER_STRUCT.size + len(data)
+        self.file.write(b"".join((
+            blf.OBJ_HEADER_BASE_STRUCT.pack(b"LOBJ", blf.OBJ_HEADER_BASE_STRUCT.size, 1,
+                                            obj_size, blf.LOG_CONTAINER),
+            blf.LOG_CONTAINER_STRUCT.pack(method, len(container)), data,
+            b"\x00" * (obj_size % 4))))
+
+    def _write_containers(self) -> None:
+        containers = self._containers
+        while (container := containers.get()) is not None:
+            if isinstance(container, threading.Event):  # a flush: all before it is written
+                container.set()
+                continue
+            if self._worker_error is None:
+                try:
+                    self._write_container(container)
+                    self.file.flush()
+                except BaseException as error:  # for the logging thread to raise
+                    self._worker_error = error
+
+    @property
+    def threaded(self) -> bool:
+        """Containers are written (and flushed) by the writer's own thread."""
+        return self._containers is not None
+
+    def written(self, timeout_s: float | None = None) -> bool:
+        """Wait until every container closed so far is in the file (always so without the
+        thread); False if ``timeout_s`` passed first."""
+        if self._containers is None:
+            return True
+        done = threading.Event()
+        self._containers.put(done)
+        return done.wait(timeout_s)
+
+    def stop(self) -> None:
+        """Write the last container, wait for the thread, write the header, close."""
+        try:
+            self._flush()
+        finally:
+            if self._worker is not None:
+                self._containers.put(None)
+                self._worker.join()
+                self._worker = None
+        error = self._worker_error
+        if error is not None:
+            self._worker_error = None
+            raise error
+        super().stop()  # python-can's: its _flush finds nothing left, then the header
+
+    def on_message_received(self, msg: can.Message) -> None:
+        channel = msg.channel
+        ts = msg.timestamp
+        if (msg.is_error_frame or msg.is_fd or type(channel) is not int or ts is None
+                or len(msg.data) > 8):
+            super().on_message_received(msg)
+            return
+        start = self.start_timestamp
+        if start is None:
+            # python-can's truncation to milliseconds (BLF's start time precision)
+            start = self.start_timestamp = int(ts * 1000) / 1000
+        self.stop_timestamp = ts
+        flags = 0 if msg.is_rx else blf.DIR
+        if msg.is_remote_frame:
+            flags |= blf.REMOTE_FLAG
+        arb_id = msg.arbitration_id | blf.CAN_MSG_EXT if msg.is_extended_id else (
+            msg.arbitration_id)
+        buffer = self._buffer
+        buffer.append(_BLF_HEAD)
+        buffer.append(_BLF_TAIL.pack(max(int((ts - start) * 1e9), 0), channel + 1, flags,
+                                     msg.dlc, arb_id, bytes(msg.data)))
+        self._buffer_size += _BLF_OBJECT_BYTES
+        self.object_count += 1
+        if self._buffer_size >= self.max_container_size:
+            self._flush()
+
+
 class Recorder:
     """Records one run into ``out_dir``.
 
@@ -81,12 +421,16 @@ class Recorder:
             ``incomplete``); see :func:`hil.runner.run.started_report`.
         flush_interval_s: the longest wall time between two flushes of the trace and bus log.
         faults: the run's faults, named in the trace's ``faults`` column at each sample.
+        trace_batch_rows: trace rows formatted together (:class:`TraceWriter`): the default
+            bounds the loop's burst of text in real time; a fast run passes
+            :data:`FAST_TRACE_BATCH_ROWS`, which formats them by column, at half the cost.
     """
 
     def __init__(self, out_dir: Path, bus_log: str = "bus.blf",
                  started: dict[str, Any] | None = None,
                  flush_interval_s: float = FLUSH_INTERVAL_S,
-                 faults: FaultSchedule | None = None):
+                 faults: FaultSchedule | None = None,
+                 trace_batch_rows: int = TRACE_BATCH_ROWS):
         self.out_dir = Path(out_dir)
         self._faults = faults or FaultSchedule()
         suffix = "".join(Path(bus_log).suffixes[-2:]) if bus_log.endswith(".gz") else (
@@ -112,13 +456,15 @@ class Recorder:
         except OSError as error:
             raise ConfigError(f"cannot write the run's files here: {error.strerror}",
                               source=str(self.out_dir)) from None
-        self._trace = csv.writer(self._trace_file)
-        self._trace.writerow(TRACE_COLUMNS)
-        self._bus_log = can.Logger(str(self.bus_log_path))
+        self._trace = TraceWriter(self._trace_file, self._faults, trace_batch_rows)
+        # BLF: each container is compressed on the writer's own thread, never the loop's (the
+        # loop's longest wait in the writer falls from about 0.5 ms to tens of µs, at no more
+        # CPU: bench/bench_blf_container.py).
+        self._bus_log = (BusLogBLF(str(self.bus_log_path), compress_in_thread=True)
+                         if suffix.lower() == ".blf" else can.Logger(str(self.bus_log_path)))
         if hasattr(self._bus_log, "max_container_size"):
-            # A BLF container is compressed on the thread that fills it, the loop's: a quarter of
-            # python-can's 128 KiB cuts that stall (before a 2.3 ms guard before each deadline)
-            # about threefold for a file 4 % larger (bench/bench_blf_container.py).
+            # A quarter of python-can's 128 KiB: a quarter of the work at once and of the frames
+            # held in memory, for a file 4 % larger.
             self._bus_log.max_container_size = BLF_CONTAINER_BYTES
         self._flush_interval_s = flush_interval_s
         self._flush_at = time.perf_counter() + flush_interval_s
@@ -154,21 +500,12 @@ class Recorder:
         return names
 
     def on_sample(self, row: TraceRow) -> None:
-        """One finished trace row: booleans as 0/1, a value that does not exist as empty."""
+        """One finished trace row (:class:`TraceWriter`: booleans as 0/1, a value that does
+        not exist as empty)."""
         if self.write_error is not None:
             return
-        # Once per sample in the loop: index the few special columns (by name, through INDEX)
-        # instead of formatting every cell in Python (csv writes floats with repr, which
-        # round-trips exactly).
-        cells = list(row)
-        for i in _BOOL_INDEX:
-            cells[i] = 1 if cells[i] else 0
-        for i in _NAN_INDEX:
-            if cells[i] != cells[i]:
-                cells[i] = ""
-        cells.append(self._faults.names_at(row.t_s) if self._faults else "")
         try:
-            self._trace.writerow(cells)
+            self._trace.add(row)
         except OSError as error:
             self._failed(TRACE_NAME, error)
             return
@@ -194,24 +531,27 @@ class Recorder:
         self._flush_at = time.perf_counter() + self._flush_interval_s
         if self.write_error is not None:
             return
-        try:
-            self._trace_file.flush()
-        except OSError as error:
-            self._failed(TRACE_NAME, error)
-            return
         writer = self._bus_log
-        # BLF buffers up to 128 kB of frames before it compresses them into a container (two
-        # minutes of a real-time run); python-can has no public call to close a container
-        # early, so its own method is used where it exists. Text writers only need a flush.
+        # The bus log first, so that its writer's thread is at work while the trace goes out
+        # (a trace row on disk then has its frames there about as soon as it does).
+        # BLF buffers a container's worth of frames before it compresses them (a minute of a
+        # real-time run); BusLogBLF closes the open one early (and its thread writes it, then
+        # flushes); for python-can's own writers (a .blf.gz), their method where it exists.
+        # Text writers only need a flush.
         try:
             close_container = getattr(writer, "_flush", None)
             if callable(close_container):
                 close_container()
             file = getattr(writer, "file", None)
-            if file is not None and not file.closed:
+            if file is not None and not file.closed and not getattr(writer, "threaded", False):
                 file.flush()
         except OSError as error:
             self._failed(self.bus_log_path.name, error)
+            return
+        try:
+            self._trace.flush()
+        except OSError as error:
+            self._failed(TRACE_NAME, error)
 
     def close(self) -> None:
         """Flush and close the trace and the bus log; safe to call twice."""
@@ -221,6 +561,8 @@ class Recorder:
         # flush, not fsync: what must survive is a Ctrl-C or a dying controller, which the OS's
         # page cache does; an fsync cost a tenth of a second per run for power cuts.
         try:
+            if self.write_error is None:  # after a failed write, nothing more is written
+                self._trace.write_waiting()
             self._trace_file.flush()
         except OSError as error:
             self._failed(TRACE_NAME, error)

@@ -54,7 +54,7 @@ from hil.runner.realtime import (
     restore_scheduling,
     short_gil_switch,
 )
-from hil.runner.recorder import Recorder
+from hil.runner.recorder import FAST_TRACE_BATCH_ROWS, TRACE_BATCH_ROWS, Recorder
 from hil.scenarios import Scenario, check_run_fits, load_scenario
 from hil.sensors.loadcell import LoadCell
 
@@ -318,6 +318,7 @@ def _run(
         started={**started_report(options, scenario, deadband, limits),
                  "faults": [w.as_dict() for w in faults]},
         faults=faults,
+        trace_batch_rows=FAST_TRACE_BATCH_ROWS if options.fast else TRACE_BATCH_ROWS,
     ) if options.out_dir else None
     try:
         bus, controller, bus_used = open_bench_bus(

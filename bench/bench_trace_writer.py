@@ -1,0 +1,127 @@
+"""The trace writer alone: CPU per row of ``trace.csv``, the recorder's way against a
+``csv.writer`` row per sample (the way before, kept here as the reference), side by side in one
+run, on the rows of a real fast paper run. The two files are compared byte for byte.
+
+Usage: ``.venv/bin/python bench/bench_trace_writer.py [--rounds 7]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+from machine import describe  # noqa: E402
+
+from hil.faults.schedule import FaultSchedule  # noqa: E402
+from hil.runner.recorder import (  # noqa: E402
+    FAST_TRACE_BATCH_ROWS,
+    TRACE_BATCH_ROWS,
+    TraceWriter,
+)
+from hil.trace import BOOL_COLUMNS, COLUMNS, INDEX, TRACE_COLUMNS, TraceRow  # noqa: E402
+
+_BOOL = tuple(INDEX[n] for n in COLUMNS if n in BOOL_COLUMNS)
+_NAN = tuple(INDEX[n] for n in ("estimate_lbf", "latency_s", "fill_effective", "vent_effective"))
+
+
+class CsvRows:
+    """The recorder's trace before this bench (b911b49): one ``csv.writer`` row a sample."""
+
+    def __init__(self, path: Path, faults: FaultSchedule):
+        self._file = path.open("w", newline="")
+        self._csv = csv.writer(self._file)
+        self._csv.writerow(TRACE_COLUMNS)
+        self._faults = faults
+
+    def add(self, row: TraceRow) -> None:
+        cells = list(row)
+        for i in _BOOL:
+            cells[i] = 1 if cells[i] else 0
+        for i in _NAN:
+            if cells[i] != cells[i]:
+                cells[i] = ""
+        cells.append(self._faults.names_at(row.t_s) if self._faults else "")
+        self._csv.writerow(cells)
+
+    def flush(self) -> None:
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def paper_rows() -> list[TraceRow]:
+    """The rows of one fast paper run (KF ±1.25, seed 0), as the loop handed them over."""
+    from hil.runner.run import RunOptions, run_bench
+
+    rows: list[TraceRow] = []
+
+    def collect(loop) -> None:
+        loop.on_sample = rows.append
+
+    run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=0), on_loop=collect)
+    return rows
+
+
+def one(kind: str, rows: list[TraceRow], path: Path, flush_every: int) -> float:
+    """CPU seconds to write ``rows`` (flushed every ``flush_every`` rows, as a run on the wall
+    clock's interval would), close included."""
+    start = time.process_time()
+    if kind == "csv":
+        writer = CsvRows(path, FaultSchedule())
+    else:
+        batch = FAST_TRACE_BATCH_ROWS if kind == "fast" else TRACE_BATCH_ROWS
+        writer = TraceWriter(path.open("w", newline=""), FaultSchedule(), batch_rows=batch)
+    add = writer.add
+    for i, row in enumerate(rows, 1):
+        add(row)
+        if i % flush_every == 0:
+            writer.flush()
+    writer.close()
+    return time.process_time() - start
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--repeat", type=int, default=10, help="the paper run's rows, N times")
+    parser.add_argument("--flush-every", type=int, default=5000,
+                        help="rows between flushes (a fast run writes about 10,000 a second)")
+    args = parser.parse_args()
+    print(describe())
+    rows = paper_rows() * args.repeat
+    print(f"{len(rows):,} rows of the paper run (x{args.repeat}), flushed every "
+          f"{args.flush_every:,}")
+    kinds = {"csv": "csv.writer row a sample (before)",
+             "realtime": f"TraceWriter, {TRACE_BATCH_ROWS}-row batches (real time)",
+             "fast": f"TraceWriter, {FAST_TRACE_BATCH_ROWS}-row batches (fast)"}
+    got: dict[str, list[float]] = {kind: [] for kind in kinds}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for kind in got:  # warm-up
+            one(kind, rows, folder / f"{kind}.csv", args.flush_every)
+        for _ in range(args.rounds):  # interleaved, so all see the same load
+            for kind in got:
+                got[kind].append(one(kind, rows, folder / f"{kind}.csv", args.flush_every))
+        reference = (folder / "csv.csv").read_bytes()
+        same = all((folder / f"{kind}.csv").read_bytes() == reference for kind in kinds)
+    for kind, label in kinds.items():
+        per_row = statistics.median(got[kind]) / len(rows) * 1e6
+        ratio = statistics.median(c / w for c, w in zip(got["csv"], got[kind], strict=True))
+        print(f"{label:42s} {per_row:6.2f} us CPU a row (median of {args.rounds}), "
+              f"before / this {ratio:.2f}x")
+    print(f"files byte-identical to the csv.writer's: {same}")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
