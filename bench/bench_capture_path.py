@@ -7,6 +7,9 @@ udp_multicast bus opened by ``open_bus`` (the bench's 8 MiB queue holds them all
 - ``observer``: python-can's Notifier feeding the watch's ``BusObserver``;
 - ``observer+blf``: the same and python-can's BLF writer, as ``hil watch --log x.blf`` does;
 - ``observer+blf-thread``: the BLF writer on a thread of its own behind a queue;
+- ``observer+recorder-blf``: the run recorder's BLF writer (``hil.runner.recorder.BusLogBLF``,
+  32 KiB containers compressed on a thread of its own, one hand-off a container), each frame
+  put on the log's channel first, as the bench's loop does;
 
 and how long zlib takes to compress one 128 KiB BLF container of such frames.
 
@@ -33,7 +36,7 @@ from pathlib import Path
 
 GROUP = "239.74.163.12"
 FRAMES = 9000
-MODES = ("recv", "observer", "observer+blf", "observer+blf-thread")
+MODES = ("recv", "observer", "observer+blf", "observer+blf-thread", "observer+recorder-blf")
 
 
 class _OffThread:
@@ -88,7 +91,19 @@ def _one(mode: str, rx, tx) -> float:
 
         listeners = [BusObserver()]
         writer = off = None
-        if mode != "observer":
+        if mode == "observer+recorder-blf":
+            from hil.runner.recorder import BLF_CONTAINER_BYTES, BusLogBLF
+
+            writer = BusLogBLF(str(Path(tmp) / "x.blf"), compress_in_thread=True)
+            writer.max_container_size = BLF_CONTAINER_BYTES
+
+            class AsLogged(can.Listener):
+                def on_message_received(self, msg, _write=writer.on_message_received):
+                    msg.channel = 0  # hil.runner.loop.LOG_CHANNEL
+                    _write(msg)
+
+            listeners.append(AsLogged())
+        elif mode != "observer":
             writer = can.Logger(str(Path(tmp) / "x.blf"))
             off = _OffThread(writer) if mode.endswith("thread") else None
             listeners.append(off.listener if off else writer)
@@ -100,6 +115,8 @@ def _one(mode: str, rx, tx) -> float:
         notifier.stop()
         if off is not None:
             off.stop()
+        elif writer is not None:
+            writer.stop()
         return elapsed / FRAMES * 1e6
 
 

@@ -1,13 +1,18 @@
 """The trace writer alone: CPU per row of ``trace.csv``, the recorder's way against a
 ``csv.writer`` row per sample (the way before, kept here as the reference), side by side in one
-run, on the rows of a real fast paper run. The two files are compared byte for byte.
+run, on the rows of a real fast paper run. The files are compared byte for byte.
 
-Usage: ``.venv/bin/python bench/bench_trace_writer.py [--rounds 7]``
+With ``--runs N``, also N whole fast paper runs (``run_bench`` with files, KF ±1.25) with the
+recorder as it is against the recorder as it was (a ``csv.writer`` row a sample and python-can's
+BLF writer compressing on the loop's thread), in alternation: CPU of the whole call.
+
+Usage: ``.venv/bin/python bench/bench_trace_writer.py [--rounds 7] [--runs 0]``
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import statistics
 import sys
@@ -90,10 +95,62 @@ def one(kind: str, rows: list[TraceRow], path: Path, flush_every: int) -> float:
     return time.process_time() - start
 
 
+class _CsvTrace(CsvRows):
+    """The recorder's trace as it was, behind :class:`TraceWriter`'s calls."""
+
+    def __init__(self, file, faults, batch_rows=None):
+        self._file = file
+        self._csv = csv.writer(file)
+        self._csv.writerow(TRACE_COLUMNS)
+        self._faults = faults
+
+    def write_waiting(self) -> None:
+        pass
+
+
+@contextlib.contextmanager
+def recorder_before():
+    """The recorder as it was: csv rows, python-can's BLF writer on the loop's thread."""
+    import can
+
+    from hil.runner import recorder
+
+    saved = recorder.TraceWriter, recorder.BusLogBLF
+    recorder.TraceWriter = _CsvTrace
+    recorder.BusLogBLF = lambda path, compress_in_thread=False: can.BLFWriter(path)
+    try:
+        yield
+    finally:
+        recorder.TraceWriter, recorder.BusLogBLF = saved
+
+
+def whole_runs(runs: int) -> None:
+    """Whole fast paper runs with files, the recorder now and before, in alternation."""
+    from hil.runner.run import RunOptions, run_bench
+
+    got: dict[str, list[float]] = {"now": [], "before": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(runs + 1):
+            for kind in got:
+                with recorder_before() if kind == "before" else contextlib.nullcontext():
+                    start = time.process_time()
+                    run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i,
+                                         out_dir=Path(tmp) / f"{kind}-{i}"))
+                    if i:  # the first pair warms up
+                        got[kind].append(time.process_time() - start)
+    now, before = (statistics.median(got[k]) for k in ("now", "before"))
+    ratio = statistics.median(b / n for n, b in zip(got["now"], got["before"], strict=True))
+    print(f"whole fast paper run_bench, files written, CPU (median of {runs}): now "
+          f"{now * 1e3:.0f} ms ({315 / now:,.0f}x real time), recorder before "
+          f"{before * 1e3:.0f} ms ({315 / before:,.0f}x); before / now {ratio:.2f}x")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--repeat", type=int, default=10, help="the paper run's rows, N times")
+    parser.add_argument("--runs", type=int, default=0,
+                        help="whole paper runs, now against the recorder before")
     parser.add_argument("--flush-every", type=int, default=5000,
                         help="rows between flushes (a fast run writes about 10,000 a second)")
     args = parser.parse_args()
@@ -120,6 +177,8 @@ def main() -> int:
         print(f"{label:42s} {per_row:6.2f} us CPU a row (median of {args.rounds}), "
               f"before / this {ratio:.2f}x")
     print(f"files byte-identical to the csv.writer's: {same}")
+    if args.runs:
+        whole_runs(args.runs)
     return 0 if same else 1
 
 

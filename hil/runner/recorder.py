@@ -85,8 +85,9 @@ def write_json_atomically(path: Path, document: dict[str, Any]) -> None:
         raise
 
 
-#: Rows formatted together (the loop's one burst of text: about 0.1-0.3 ms, whatever the rate).
-TRACE_BATCH_ROWS = 64
+#: Rows formatted together in real time: the loop's one burst of text, about 0.1 ms every 16
+#: samples, whatever the rate (a row at a time costs a third more, bench/bench_trace_writer.py).
+TRACE_BATCH_ROWS = 16
 # A row's numbers as csv.writer wrote them: a float by its repr (which round-trips exactly), a
 # boolean column as 0/1. The 13 floats' reprs are most of a row's cost; formatting a whole batch
 # with one %-operation is what saves the per-row Python work (bench/bench_trace_writer.py).
@@ -289,14 +290,22 @@ class BusLogBLF(can.BLFWriter):
     Args:
         file: the path.
         compression_level: zlib's level for each container (python-can's default is -1, 6).
-        compress_in_thread: compress and write each full container on a thread of the
-            writer's own (zlib lets go of the GIL meanwhile), so that the thread that logs
-            frames never waits for zlib; :meth:`stop` waits for it.
+        compress_in_thread: compress and write each container on a thread of the writer's
+            own (zlib lets go of the GIL meanwhile), so that the thread that logs frames never
+            waits for zlib; :meth:`stop` waits for it. A container closed early that is
+            smaller than ``inline_below_bytes`` (a flush of a slow run: zlib takes
+            microseconds) is written and flushed at once on the calling thread when the
+            writer's thread has nothing waiting, so that it is in the file (safe from a
+            SIGKILL) when :meth:`_flush` returns, as without the thread.
     """
 
     def __init__(self, file: str, compression_level: int = -1,
-                 compress_in_thread: bool = False):
+                 compress_in_thread: bool = False, inline_below_bytes: int = 4096):
         super().__init__(file, compression_level=compression_level)
+        self._inline_below_bytes = inline_below_bytes
+        # Containers handed to the thread and written by it; each counter is written by one
+        # thread only, so equal means the thread is idle.
+        self._handed = self._done = 0
         self._containers: queue.SimpleQueue | None = None
         self._worker: threading.Thread | None = None
         self._worker_error: BaseException | None = None
@@ -323,10 +332,14 @@ class BusLogBLF(can.BLFWriter):
         self._buffer_size = len(tail)
         self.uncompressed_size += (blf.OBJ_HEADER_BASE_STRUCT.size
                                    + blf.LOG_CONTAINER_STRUCT.size + len(container))
-        if self._containers is not None:
-            self._containers.put(container)
-        else:
+        if self._containers is None:
             self._write_container(container)
+        elif len(container) < self._inline_below_bytes and self._handed == self._done:
+            self._write_container(container)
+            self.file.flush()
+        else:
+            self._handed += 1
+            self._containers.put(container)
 
     def _write_container(self, container: memoryview) -> None:
         # python-can's container object, in one write instead of four
@@ -354,6 +367,7 @@ class BusLogBLF(can.BLFWriter):
                     self.file.flush()
                 except BaseException as error:  # for the logging thread to raise
                     self._worker_error = error
+            self._done += 1
 
     @property
     def threaded(self) -> bool:

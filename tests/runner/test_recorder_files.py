@@ -177,17 +177,29 @@ def test_the_blf_log_is_byte_for_byte_python_cans(tmp_path, threaded):
 
 def test_a_closed_container_is_in_the_file_once_the_thread_wrote_it(tmp_path):
     writer = BusLogBLF(str(tmp_path / "bus.blf"), compress_in_thread=True)
-    for msg in frames(50):
+    messages = [m for m in frames(300) if not m.is_fd]  # 14 KiB: the thread's to write
+    for msg in messages:
         writer.on_message_received(msg)
     writer._flush()  # what Recorder.flush does
     assert writer.written(timeout_s=10)
     # Read while the writer is still open, as after a SIGKILL.
-    assert len(list(can.LogReader(str(tmp_path / "bus.blf")))) == 50
+    assert len(list(can.LogReader(str(tmp_path / "bus.blf")))) == len(messages)
     writer.stop()
     assert writer._worker is None
 
 
-def test_a_failed_container_write_reaches_the_recorder(tmp_path):
+def test_a_small_flush_is_in_the_file_when_the_flush_returns(tmp_path):
+    """A slow run's flush (a few frames) is written on the spot, as without the thread."""
+    recorder = Recorder(tmp_path, flush_interval_s=0.0)
+    for msg in frames(20):
+        recorder.on_frame(msg)
+    recorder.flush()
+    assert len(list(can.LogReader(str(tmp_path / "bus.blf")))) == 20  # no wait
+    recorder.close()
+
+
+@pytest.mark.parametrize("n", [20, 300], ids=["on the spot", "on the thread"])
+def test_a_failed_container_write_reaches_the_recorder(tmp_path, n):
     recorder = Recorder(tmp_path)
     bus_log = recorder._bus_log
     assert bus_log.threaded
@@ -196,7 +208,7 @@ def test_a_failed_container_write_reaches_the_recorder(tmp_path):
         raise OSError(28, "No space left on device")
 
     bus_log.file.write = full_disk
-    for msg in frames(20):
+    for msg in frames(n):
         recorder.on_frame(msg)
     recorder.flush()
     assert bus_log.written(timeout_s=10)
