@@ -42,6 +42,7 @@ def _writer(kind: str, path: Path) -> can.io.BaseIOHandler:
     return writer
 
 
+#: The last is the recorder's (BLF_COMPRESSION_LEVEL, compress_in_thread).
 KINDS = ("python-can 128 KiB", "python-can 32 KiB", "BusLogBLF level 6",
          "BusLogBLF level 6, thread", "BusLogBLF level 1", "BusLogBLF level 1, thread")
 
@@ -58,11 +59,12 @@ def frames(n: int) -> list[can.Message]:
     return out
 
 
-def one(kind: str, messages: list[can.Message], folder: Path) -> tuple[float, float, int, int]:
-    """(CPU us a frame, stall in ms, file bytes, containers)."""
+def one(kind: str, messages: list[can.Message],
+        folder: Path) -> tuple[float, float, float, int, int]:
+    """(CPU us a frame, of it on the logging thread, stall in ms, file bytes, containers)."""
     path = folder / f"{kind.replace(' ', '_').replace(',', '')}.blf"
     waits = []
-    start_cpu = time.process_time()
+    start_cpu, start_thread = time.process_time(), time.thread_time()
     writer = _writer(kind, path)
     clock = time.perf_counter
     for msg in messages:
@@ -70,11 +72,12 @@ def one(kind: str, messages: list[can.Message], folder: Path) -> tuple[float, fl
         writer.on_message_received(msg)
         waits.append(clock() - start)
     writer.stop()
-    cpu = time.process_time() - start_cpu
+    cpu, logging = time.process_time() - start_cpu, time.thread_time() - start_thread
     containers = sum(1 for _ in _containers(path))
     waits.sort()
     stall = statistics.median(waits[-max(containers, 1):])
-    return cpu / len(messages) * 1e6, stall * 1e3, path.stat().st_size, containers
+    n = len(messages)
+    return cpu / n * 1e6, logging / n * 1e6, stall * 1e3, path.stat().st_size, containers
 
 
 def _containers(path: Path):
@@ -98,23 +101,23 @@ def main() -> int:
     args = parser.parse_args()
     print(describe())
     messages = frames(args.frames)
-    got: dict[str, list[tuple[float, float, int, int]]] = {k: [] for k in KINDS}
+    got: dict[str, list[tuple[float, float, float, int, int]]] = {k: [] for k in KINDS}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.rounds):  # interleaved, so all see the same load
             for kind in KINDS:
                 got[kind].append(one(kind, messages, Path(tmp)))
         same = [list(can.LogReader(str(Path(tmp) / f"{k.replace(' ', '_').replace(',', '')}"
-                                                    ".blf"))) for k in (KINDS[1], KINDS[3])]
+                                                    ".blf"))) for k in (KINDS[1], KINDS[-1])]
     identical = [(m.timestamp, m.arbitration_id, bytes(m.data), m.is_rx) for m in same[0]] == [
         (m.timestamp, m.arbitration_id, bytes(m.data), m.is_rx) for m in same[1]]
     base = statistics.median(r[0] for r in got[KINDS[1]])
     print(f"{args.frames:,} frames, median of {args.rounds} rounds:")
     for kind in KINDS:
-        cpu = statistics.median(r[0] for r in got[kind])
-        stall = statistics.median(r[1] for r in got[kind])
-        size, containers = got[kind][-1][2], got[kind][-1][3]
-        print(f"  {kind:27s} {cpu:5.2f} us CPU a frame ({base / cpu:4.2f}x), stall "
-              f"{stall:6.3f} ms, file {size:>9,} B ({containers} containers)")
+        cpu, logging, stall = (statistics.median(r[i] for r in got[kind]) for i in range(3))
+        size, containers = got[kind][-1][3], got[kind][-1][4]
+        print(f"  {kind:27s} {cpu:5.2f} us CPU a frame ({base / cpu:4.2f}x; {logging:5.2f} on "
+              f"the logging thread), stall {stall:6.3f} ms, file {size:>9,} B "
+              f"({containers} containers)")
     print(f"frames read back identical (python-can 32 KiB vs the recorder's): {identical}")
     return 0 if identical else 1
 

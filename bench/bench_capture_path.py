@@ -8,7 +8,8 @@ udp_multicast bus opened by ``open_bus`` (the bench's 8 MiB queue holds them all
 - ``observer+blf``: the same and python-can's BLF writer, as ``hil watch --log x.blf`` does;
 - ``observer+blf-thread``: the BLF writer on a thread of its own behind a queue;
 - ``observer+recorder-blf``: the run recorder's BLF writer (``hil.runner.recorder.BusLogBLF``,
-  32 KiB containers compressed on a thread of its own, one hand-off a container), each frame
+  32 KiB containers compressed at zlib level 1 on a thread of its own, one hand-off a
+  container), each frame
   put on the log's channel first, as the bench's loop does;
 
 and how long zlib takes to compress one 128 KiB BLF container of such frames.
@@ -92,9 +93,10 @@ def _one(mode: str, rx, tx) -> float:
         listeners = [BusObserver()]
         writer = off = None
         if mode == "observer+recorder-blf":
-            from hil.runner.recorder import BLF_CONTAINER_BYTES, BusLogBLF
+            from hil.runner.recorder import BLF_COMPRESSION_LEVEL, BLF_CONTAINER_BYTES, BusLogBLF
 
-            writer = BusLogBLF(str(Path(tmp) / "x.blf"), compress_in_thread=True)
+            writer = BusLogBLF(str(Path(tmp) / "x.blf"), compression_level=BLF_COMPRESSION_LEVEL,
+                               compress_in_thread=True)
             writer.max_container_size = BLF_CONTAINER_BYTES
 
             class AsLogged(can.Listener):

@@ -117,7 +117,7 @@ def recorder_before():
 
     saved = recorder.TraceWriter, recorder.BusLogBLF
     recorder.TraceWriter = _CsvTrace
-    recorder.BusLogBLF = lambda path, compress_in_thread=False: can.BLFWriter(path)
+    recorder.BusLogBLF = lambda path, **_options: can.BLFWriter(path)
     try:
         yield
     finally:

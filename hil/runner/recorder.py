@@ -51,6 +51,9 @@ TRACE_NAME = "trace.csv"
 REPORT_NAME = "report.json"
 #: The bus log's BLF container size (python-can's default is 128 KiB); see :class:`Recorder`.
 BLF_CONTAINER_BYTES = 32 * 1024
+#: zlib's level for the bus log's BLF containers (python-can's default, -1, is 6): level 1 takes
+#: half the CPU for a file about 1.24x the size (bench/bench_blf_container.py).
+BLF_COMPRESSION_LEVEL = 1
 #: The HTML report ``hil run`` and ``hil report`` write beside the files (``hil.report``).
 HTML_NAME = "report.html"
 #: The longest wall time between two hand-overs of the trace and bus log to the OS.
@@ -471,10 +474,11 @@ class Recorder:
             raise ConfigError(f"cannot write the run's files here: {error.strerror}",
                               source=str(self.out_dir)) from None
         self._trace = TraceWriter(self._trace_file, self._faults, trace_batch_rows)
-        # BLF: each container is compressed on the writer's own thread, never the loop's (the
-        # loop's longest wait in the writer falls from about 0.5 ms to tens of µs, at no more
-        # CPU: bench/bench_blf_container.py).
-        self._bus_log = (BusLogBLF(str(self.bus_log_path), compress_in_thread=True)
+        # BLF: each container is compressed on the writer's own thread, not the loop's (the
+        # loop's longest wait in the writer falls from about 0.5 ms to tens of µs:
+        # bench/bench_blf_container.py), and at zlib's fastest level.
+        self._bus_log = (BusLogBLF(str(self.bus_log_path), compression_level=BLF_COMPRESSION_LEVEL,
+                                   compress_in_thread=True)
                          if suffix.lower() == ".blf" else can.Logger(str(self.bus_log_path)))
         if hasattr(self._bus_log, "max_container_size"):
             # A quarter of python-can's 128 KiB: a quarter of the work at once and of the frames

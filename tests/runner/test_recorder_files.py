@@ -23,6 +23,7 @@ import pytest
 
 from hil.faults.schedule import FaultSchedule, FaultWindow
 from hil.runner.recorder import (
+    BLF_COMPRESSION_LEVEL,
     FAST_TRACE_BATCH_ROWS,
     BusLogBLF,
     Recorder,
@@ -161,11 +162,13 @@ def frames(n: int) -> list[can.Message]:
     return out
 
 
+@pytest.mark.parametrize("level", [-1, BLF_COMPRESSION_LEVEL])
 @pytest.mark.parametrize("threaded", [False, True], ids=["inline", "thread"])
-def test_the_blf_log_is_byte_for_byte_python_cans(tmp_path, threaded):
+def test_the_blf_log_is_byte_for_byte_python_cans(tmp_path, threaded, level):
     messages = frames(5000)
-    theirs = can.BLFWriter(str(tmp_path / "theirs.blf"))
-    ours = BusLogBLF(str(tmp_path / "ours.blf"), compress_in_thread=threaded)
+    theirs = can.BLFWriter(str(tmp_path / "theirs.blf"), compression_level=level)
+    ours = BusLogBLF(str(tmp_path / "ours.blf"), compression_level=level,
+                     compress_in_thread=threaded)
     for writer in (theirs, ours):
         writer.max_container_size = 4096  # many containers, the last one partial
         for msg in messages:
