@@ -117,7 +117,7 @@ def _one(mode: str, rx, tx) -> float:
         notifier.stop()
         if off is not None:
             off.stop()
-        elif writer is not None:
+        elif mode == "observer+recorder-blf":  # not a listener: the Notifier did not stop it
             writer.stop()
         return elapsed / FRAMES * 1e6
 

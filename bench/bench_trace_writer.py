@@ -125,24 +125,27 @@ def recorder_before():
 
 
 def whole_runs(runs: int) -> None:
-    """Whole fast paper runs with files, the recorder now and before, in alternation."""
+    """Whole fast paper runs with files, the recorder now and before, and without files, in
+    alternation."""
     from hil.runner.run import RunOptions, run_bench
 
-    got: dict[str, list[float]] = {"now": [], "before": []}
+    got: dict[str, list[float]] = {"now": [], "before": [], "no files": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(runs + 1):
             for kind in got:
+                out = None if kind == "no files" else Path(tmp) / f"{kind}-{i}"
                 with recorder_before() if kind == "before" else contextlib.nullcontext():
                     start = time.process_time()
                     run_bench(RunOptions(controller="kf", deadband_lbf=1.25, seed=i,
-                                         out_dir=Path(tmp) / f"{kind}-{i}"))
-                    if i:  # the first pair warms up
+                                         out_dir=out))
+                    if i:  # the first round warms up
                         got[kind].append(time.process_time() - start)
-    now, before = (statistics.median(got[k]) for k in ("now", "before"))
+    now, before, bare = (statistics.median(got[k]) for k in got)
     ratio = statistics.median(b / n for n, b in zip(got["now"], got["before"], strict=True))
-    print(f"whole fast paper run_bench, files written, CPU (median of {runs}): now "
-          f"{now * 1e3:.0f} ms ({315 / now:,.0f}x real time), recorder before "
-          f"{before * 1e3:.0f} ms ({315 / before:,.0f}x); before / now {ratio:.2f}x")
+    print(f"whole fast paper run_bench, CPU (median of {runs}): files written now "
+          f"{now * 1e3:.0f} ms ({315 / now:,.0f}x real time), with the recorder before "
+          f"{before * 1e3:.0f} ms ({315 / before:,.0f}x), before / now {ratio:.2f}x; "
+          f"no files {bare * 1e3:.0f} ms ({315 / bare:,.0f}x)")
 
 
 def main() -> int:
