@@ -107,6 +107,7 @@ FAST_TRACE_BATCH_ROWS = 4096
 _BOOL_SET = frozenset(_BOOL_INDEX)
 _NAN_SET = frozenset(_NAN_INDEX)
 _BOOL_TYPE, _FLOAT_TYPE = {bool}, {float}
+_BOOLISH = frozenset((bool, np.bool_))
 _BOOL_TEXT = {True: "1", False: "0"}
 
 
@@ -199,6 +200,16 @@ def format_rows(rows: Sequence[TraceRow], faults: FaultSchedule, writer: TraceWr
         text = _by_columns(rows, faults, writer)
         if text is not None:
             return text
+    # %d writes a bool (numpy's too) as csv did, 1 if true else 0, but not 0.5 or 2: a batch
+    # with anything else in a boolean column goes through csv.writer whole.
+    try:
+        columns = list(zip(*rows, strict=True))
+    except ValueError:  # rows of different lengths
+        columns = []
+    if len(columns) != _NCOLS or not all(set(map(type, columns[i])) <= _BOOLISH
+                                         for i in _BOOL_INDEX):
+        return "".join(writer.csv_row(row, faults.names_at(row.t_s) if faults else "")
+                       for row in rows)
     if not faults:
         flat = tuple(chain.from_iterable(rows))
         if len(flat) == n * _NCOLS:

@@ -98,7 +98,8 @@ def odd_rows(n: int, rng: random.Random) -> list[TraceRow]:
         for _ in range(rng.randrange(3)):
             j = rng.randrange(1, len(cells))  # t_s stays a time: faults are looked up by it
             if j in _BOOL:
-                cells[j] = rng.choice([np.bool_(True), np.bool_(False), 0, 1, True, False])
+                cells[j] = rng.choice([np.bool_(True), np.bool_(False), 0, 1, True, False,
+                                       0.5, 2, -1.0, math.nan, None])
             else:
                 cells[j] = rng.choice(ODD_CELLS)
         out.append(TraceRow(*cells))
