@@ -148,8 +148,11 @@ class TraceWriter:
         rows = self._rows
         n = len(rows)
         if n:
-            self._file.write(format_rows(rows, self._faults, self))
+            text = format_rows(rows, self._faults, self)
+            # Out of the waiting rows before the write, not after: a Ctrl-C that comes during
+            # the write is raised when it returns, and close() would then write them twice.
             del rows[:n]
+            self._file.write(text)
 
     def flush(self) -> None:
         """Everything so far to the OS."""

@@ -139,6 +139,47 @@ def test_rows_waiting_in_a_batch_are_in_the_file_after_a_flush(tmp_path):
     recorder.close()
 
 
+class _CtrlCDuringWrite:
+    """A text file whose first write completes and then raises KeyboardInterrupt, as a Ctrl-C
+    that arrives while the write runs is raised when it returns."""
+
+    def __init__(self, path: Path):
+        self._file = path.open("w", newline="")
+        self.interrupted = False
+
+    def write(self, text: str) -> int:
+        written = self._file.write(text)
+        if not self.interrupted and text.count("\n") > 1:  # a batch, not the header
+            self.interrupted = True
+            raise KeyboardInterrupt
+        return written
+
+    def flush(self) -> None:
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._file.closed
+
+
+@pytest.mark.parametrize("batch_rows", [16, FAST_TRACE_BATCH_ROWS])
+def test_a_ctrl_c_during_a_batch_write_writes_each_row_once(tmp_path, batch_rows):
+    rows = plain_rows(batch_rows + 5, random.Random(3))
+    file = _CtrlCDuringWrite(tmp_path / "trace.csv")
+    writer = TraceWriter(file, FaultSchedule(), batch_rows=batch_rows)
+    with pytest.raises(KeyboardInterrupt):
+        for row in rows:
+            writer.add(row)
+    assert file.interrupted
+    done = batch_rows  # the loop stopped at the row whose add wrote the batch
+    writer.close()  # what the runner's finally does
+    text = (tmp_path / "trace.csv").read_bytes().decode()
+    assert text == csv_reference(rows[:done], FaultSchedule())
+
+
 def frames(n: int) -> list[can.Message]:
     """A run's frames and the odd ones python-can's own code packs: remote, extended,
     error, FD, a string channel, no channel."""
