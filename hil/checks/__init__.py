@@ -9,7 +9,8 @@ Each check is declared once in :data:`SPECS` (:mod:`hil.checks.specs`: name, uni
 doc, whether it needs the plant); the default limits derive from there, and the evaluators, one
 module per family (:mod:`~hil.checks.timing`, :mod:`~hil.checks.controller`,
 :mod:`~hil.checks.stability_checks` for ``stability.*`` and ``estimate.*``,
-:mod:`~hil.checks.valves`, :mod:`~hil.checks.gas`, :mod:`~hil.checks.plant`,
+:mod:`~hil.checks.evidence` for ``record.longest_hold_s`` (a run too short to judge is
+inconclusive), :mod:`~hil.checks.valves`, :mod:`~hil.checks.gas`, :mod:`~hil.checks.plant`,
 :mod:`~hil.checks.bus`, :mod:`~hil.checks.faults`, :mod:`~hil.checks.failsafe` for
 ``safety.watchdog_close_s``), build each measurement from its spec.
 """
@@ -25,6 +26,7 @@ import numpy as np
 from hil.checks import (
     bus,
     controller,
+    evidence,
     failsafe,
     faults,
     gas,
@@ -33,6 +35,7 @@ from hil.checks import (
     timing,
     valves,
 )
+from hil.checks.evidence import LONGEST_HOLD_CHECK
 from hil.checks.measurement import Limit, Measurement, Outcome, at_least, at_most
 from hil.checks.record import RunRecord
 from hil.checks.specs import RUN_DEADBAND, SPECS, CheckSpec, FollowsDeadband, limit_bound
@@ -42,6 +45,7 @@ __all__ = [
     "BENCH_SELF_CHECK",
     "BENCH_SELF_CHECKS",
     "DEFAULT_LIMITS",
+    "LONGEST_HOLD_CHECK",
     "RECEIVE_DROPPED_CHECK",
     "RUN_DEADBAND",
     "SPECS",
@@ -85,6 +89,8 @@ BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late
 #: Frames the receiver's socket dropped: the record is incomplete, whoever it would blame, so
 #: the verdict is inconclusive whatever else failed (a missed reply may be one of them).
 RECEIVE_DROPPED_CHECK = "bus.receive_dropped_frames"
+#: Checks that judge the record, not the controller: passing, they pass no run by themselves.
+_NOT_CONTROLLER = frozenset({RECEIVE_DROPPED_CHECK, LONGEST_HOLD_CHECK})
 #: The controller's failures that already leave the bench's late windows out: they stand even
 #: when some windows were the bench's.
 CONTROLLER_OWN_FAILURES = frozenset({"timing.missed_replies", "controller.failures",
@@ -151,6 +157,7 @@ def evaluate(
     out += timing.measure(record, lim)
     out += controller.measure(record, lim)
     out += stability_checks.measure(record, lim)
+    out += evidence.measure(record, lim)
     out += stability_checks.measure_estimate(record)
     out += valves.measure(record, lim)
     out += gas.measure(record, lim)
@@ -173,8 +180,9 @@ def verdict(
 ) -> Verdict:
     """Aborted if cut short by the user; incomplete if the record does not cover the scenario
     (a run that was killed); inconclusive if the bench was late, if the receiver dropped
-    frames, or if no check could be judged at all (checks not judged never pass a run by
-    themselves); else pass or fail."""
+    frames, if the run was too short to judge the controller's stability
+    (``record.longest_hold_s``) and nothing else failed, or if no check could be judged at all
+    (checks not judged never pass a run by themselves); else pass or fail."""
     if aborted:
         return Verdict.ABORTED
     if incomplete:
@@ -188,11 +196,14 @@ def verdict(
     if BENCH_SELF_CHECK in failed or (failed & BENCH_SELF_CHECKS
                                       and not failed & CONTROLLER_OWN_FAILURES):
         return Verdict.INCONCLUSIVE
-    if failed:
+    # Too short to judge stability stops a pass, not a failure: what the run saw fail, failed.
+    if failed - {LONGEST_HOLD_CHECK}:
         return Verdict.FAIL
+    if failed:
+        return Verdict.INCONCLUSIVE
     # The bench's own checks judge the bench, not the controller; nor does the count of frames
-    # the receiver dropped (nothing dropped judges nothing).
-    if not any(m.judged and m.name not in BENCH_SELF_CHECKS and m.name != RECEIVE_DROPPED_CHECK
+    # the receiver dropped (nothing dropped judges nothing), nor the length of the record.
+    if not any(m.judged and m.name not in BENCH_SELF_CHECKS and m.name not in _NOT_CONTROLLER
                for m in measurements):
         return Verdict.INCONCLUSIVE
     return Verdict.PASS

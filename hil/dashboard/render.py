@@ -19,6 +19,7 @@ import numpy as np
 from hil.checks import (
     BENCH_SELF_CHECK,
     DEFAULT_LIMITS,
+    LONGEST_HOLD_CHECK,
     Limit,
     Measurement,
     Outcome,
@@ -264,6 +265,11 @@ def checks_box(checks: Sequence[Measurement], width: int, *, has_true_force: boo
     """Every live check in two columns, in a box titled with how many fail."""
     checks = [m for m in checks
               if not (m.name.startswith("estimate.") and has_true_force)]
+    # The record's length judges no controller: said in the title while too short, not a cell
+    # (the box fits a 120x40 terminal).
+    hold = next((m for m in checks if m.name == LONGEST_HOLD_CHECK), None)
+    checks = [m for m in checks if m is not hold]
+    short = hold is not None and hold.outcome is Outcome.FAIL
     # The checks with a value in two columns; those without one (not judged: not on the bus,
     # not applicable without faults) by name below them, so the box fits a 120x40 terminal.
     unjudged_names = [m.name for m in checks if _not_judged(m)]
@@ -298,6 +304,10 @@ def checks_box(checks: Sequence[Measurement], width: int, *, has_true_force: boo
     # "all passing" only when every check was judged: a box of unjudged checks is no pass.
     if failed:
         title, style = f"checks, live on the record so far: {failed} failing", "red"
+    elif short and passed:
+        title, style = (f"checks, live on the record so far: {passed} passing, too short to "
+                        f"judge (longest hold {compact(hold.value, hold.unit)} of "
+                        f"{hold.limit.bound:g} s)"), "yellow"
     elif passed and not unjudged:
         title, style = "checks, live on the record so far: all passing", "green"
     elif passed:

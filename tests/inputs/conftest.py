@@ -44,9 +44,10 @@ def assert_refused(code: int, err: str, *names: str) -> None:
 
 @pytest.fixture(scope="session")
 def good_run(tmp_path_factory) -> Path:
-    """A real 3 s run folder (trace.csv, report.json, bus.blf) to copy and break."""
+    """A real 15 s run folder (trace.csv, report.json, bus.blf) to copy and break: long enough
+    to be judged (record.longest_hold_s), so a good run's files pass."""
     out = tmp_path_factory.mktemp("good") / "run"
-    run_bench(RunOptions(duration_s=3.0, out_dir=out))
+    run_bench(RunOptions(duration_s=15.0, out_dir=out))
     return out
 
 

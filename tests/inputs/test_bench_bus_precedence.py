@@ -89,8 +89,10 @@ def test_a_file_without_a_bus_keeps_its_keywords_for_python_cans_bus_only(bench,
 def test_hil_run_on_another_bus_gets_none_of_the_files_keywords(bench, capsys):
     pytest.importorskip("serial")
     (bench / "vbs-hil.toml").write_text(PCAN_BENCH)
+    # Lowered on purpose: 2 s is too short to judge stability, and this is about the bus.
     code, _out, err = hil(capsys, "run", "--no-dashboard", "--bus", "slcan-pty",
-                          "--duration", "2", "--out", bench / "r")
+                          "--duration", "2", "--limit", "record.longest_hold_s=2",
+                          "--out", bench / "r")
     assert code == 0, err
     opened = json.loads((bench / "r" / "report.json").read_text())["bus"]["opened"]
     assert opened["interface"] == "slcan"
@@ -150,7 +152,7 @@ def test_hil_replay_plays_onto_the_bench_configs_bus(bench, capsys, good_run):
     assert code == 0, err
     assert f"onto virtual:{channel}" in out
     sent = int(re.search(r"replayed (\d+) frames", out).group(1))
-    assert sent >= 25 and len(got) == sent  # 3 s of LoadCell at 10 Hz, all on the bench's bus
+    assert sent >= 125 and len(got) == sent  # 15 s of LoadCell at 10 Hz, all on the bench's bus
 
 
 def test_hil_replay_onto_another_bus_gets_none_of_the_files_keywords(bench, capsys, good_run):

@@ -44,7 +44,9 @@ def test_a_folder_whose_report_changed_meanwhile_gets_no_page(run_folder):
 
 def test_a_fast_hil_run_returns_before_its_page_which_comes_after(tmp_path, capsys):
     out = tmp_path / "run"
-    code = main(["run", "--duration", "10", "--no-dashboard", "--out", str(out)])
+    # Lowered on purpose: 10 s is too short to judge stability; this is about the page.
+    code = main(["run", "--duration", "10", "--limit", "record.longest_hold_s=10",
+                 "--no-dashboard", "--out", str(out)])
     printed = capsys.readouterr().out.replace("\n", "")
     assert code == 0
     assert f"report: {out}/report.html (being drawn in the background" in printed
@@ -55,10 +57,12 @@ def test_a_fast_hil_run_returns_before_its_page_which_comes_after(tmp_path, caps
 
 
 def test_html_wait_draws_it_before_returning_and_off_not_at_all(tmp_path, capsys):
-    assert main(["run", "--duration", "5", "--no-dashboard", "--html", "wait",
+    # Lowered on purpose: 5 s is too short to judge stability; this is about the page.
+    short = ["--duration", "5", "--limit", "record.longest_hold_s=5"]
+    assert main(["run", *short, "--no-dashboard", "--html", "wait",
                  "--out", str(tmp_path / "wait")]) == 0
     assert (tmp_path / "wait" / "report.html").exists()
-    assert main(["run", "--duration", "5", "--no-dashboard", "--html", "off",
+    assert main(["run", *short, "--no-dashboard", "--html", "off",
                  "--out", str(tmp_path / "off")]) == 0
     assert not (tmp_path / "off" / "report.html").exists()
     assert "report:" not in capsys.readouterr().out.split("files:")[-1]

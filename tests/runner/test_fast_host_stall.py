@@ -154,7 +154,10 @@ def test_a_watchdog_close_inside_a_fault_is_prompted():
 def test_hil_check_judges_the_recorded_gap_and_watchdog_closes_again(tmp_path, capsys, gap_s):
     """What report.json keeps of them is what `hil check` judges a run folder by."""
     out = tmp_path / "run"
-    result = run_bench(RunOptions(duration_s=5.0, out_dir=out))
+    # Lowered on purpose (kept in report.json, so `hil check` judges by it too): 5 s is too
+    # short to judge stability, and this is about the gap and the closes.
+    result = run_bench(RunOptions(duration_s=5.0, out_dir=out,
+                                  limits={"record.longest_hold_s": 5.0}))
     assert result.verdict is Verdict.PASS
     report = json.loads((out / "report.json").read_text())
     assert report["record"]["watchdog_close_t_s"] == []
