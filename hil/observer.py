@@ -350,6 +350,7 @@ class BusObserver(can.Listener):
         the mapping's protocol leaves unjudged (:func:`hil.protocol.contract.unjudged_checks`)."""
         record = self.builder.build(None)
         record.not_judged = unjudged_checks(self.codec, bystander=True)
+        record.reply_contract = self.codec.reply_contract
         return record
 
     def elapsed_s(self) -> float:

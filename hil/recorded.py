@@ -508,6 +508,9 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     record = builder.build(None if incomplete else duration_s)
     # Absent from a report written before they were kept: unknown, not none.
     record.watchdog_close_t_s = None if closes is None else np.asarray(closes, dtype=float)
+    # What controller.failures needs under the event contract (no reply owed): the codec's,
+    # that is the protocol the run spoke, or the one given for its files.
+    record.reply_contract = (codec or load_codec()).reply_contract
     not_judged = section.get("not_judged") if isinstance(section, dict) else None
     if isinstance(not_judged, dict):
         record.not_judged = {str(k): str(v) for k, v in not_judged.items()}

@@ -17,10 +17,28 @@ _FAILURES = SPECS["controller.failures"]
 _UNPROMPTED = SPECS["controller.unprompted_watchdog_closes"]
 
 
+#: How ``controller.failures`` names an event-contract run in which nothing came from a
+#: controller (:func:`no_controller`).
+NO_CONTROLLER = ("no ValveCmd and no status from the controller in the whole run (the event "
+                 "contract owes no reply): nothing shows a controller on the bus")
+
+
+def no_controller(record: RunRecord) -> bool:
+    """Under the ``event`` reply contract no reply is owed, so a run with no ValveCmd and no
+    ControllerStatus at all cannot tell a controller that holds its valves from no controller
+    on the bus: a failure, or a hold the vehicle keeps by itself would pass with nobody there.
+    (Under ``echo`` and ``any`` the missed replies say it.)"""
+    return (record.reply_contract == "event" and not record.valve_t_s.size
+            and not record.heartbeat_t_s.size)
+
+
 def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
     """``controller.failures`` of ``record``: when and how the controller died, hung or was cut
-    off."""
-    failures = record.controller_failures
+    off, or that nothing showed one on the bus (:func:`no_controller`)."""
+    failures = list(record.controller_failures)
+    # A report written when the loop itself recorded it holds it already: counted once.
+    if no_controller(record) and not any(how == NO_CONTROLLER for _, how in failures):
+        failures.append((record.duration_s, NO_CONTROLLER))
     return [_FAILURES.judge(len(failures), lim, at_s=failures[0][0] if failures else None,
                             detail="; ".join(how for _, how in failures)),
             unprompted_closes(record, lim)]

@@ -89,6 +89,9 @@ class RunRecord:
     loadcell_gap_at_s: float = math.nan
     #: ``(t_s, gap_s)`` of each such gap of at least :data:`hil.checks.builder.GAP_NOTE_S`.
     loadcell_gaps: tuple = ()
+    #: The mapping's reply contract (``echo``, ``any``, ``event``: :mod:`hil.protocol.mapping`):
+    #: under ``event`` no reply is owed, so only the commands and heartbeats show a controller.
+    reply_contract: str = "echo"
 
     def __post_init__(self) -> None:
         n = self.t_s.size

@@ -163,7 +163,6 @@ class _Run:
     vent_opens: int = 0
     sent: int = 0
     received: int = 0
-    commands: int = 0  # ValveCmd frames decoded, whoever sent them
     own_frames_seen: int = 0
     # The bench's recent frames by (ID, data), with how many copies may still come back, so
     # that a looped-back echo is told from another sender's frame on the same ID by content.
@@ -406,15 +405,10 @@ class ClosedLoop:
         if run.bus_failure is not None:
             self.clock.sleep(0.2)  # the run is over: a dying process may now take its moment
         self._settle_bus_failure(final=True)
-        if contract == "event" and not run.commands and not builder.heartbeats and not aborted:
-            # No reply is owed under "event", so nothing else can tell a controller that holds
-            # its valves from no controller on the bus at all.
-            builder.controller_failures.append((
-                run.state.t_s, "no ValveCmd and no status from the controller in the whole run "
-                "(the event contract owes no reply): nothing shows a controller on the bus"))
         builder.final_cylinder_air_kg = run.state.cylinder_air_kg
         record = builder.build(None if aborted else self.scenario.duration_s)
         record.not_judged = unjudged_checks(self.codec)
+        record.reply_contract = contract  # what controller.failures needs to see nobody there
         return LoopResult(
             record=record,
             rejected=run.rejected,
@@ -647,7 +641,6 @@ class ClosedLoop:
             run.last_status = frame
             self._log(msg, at)
             return None
-        run.commands += 1
         apply_at = run.now + self.options.controller_latency_s if fast else run_t
         self._log(msg, apply_at)
         # Whoever sent it, the plant obeys it, as a valve driver obeys the bus; the pairing
