@@ -14,8 +14,12 @@ Which buses can tell:
 - ``udp_multicast`` (the socket :mod:`hil.bus.multicast` binds) and ``socketcan`` (a CAN_RAW
   socket): counted.
 - python-can's ``virtual`` bus: its queue is unbounded, nothing is ever dropped; not counted.
+- the bench's in-process lock-step bus (:mod:`hil.bus.lockstep`): a queue in the sender's own
+  thread, unbounded as well; not counted.
 - anything else (slcan, vendor drivers): a serial line or a driver's own queue may lose frames
-  the kernel never sees as a socket's drops: not known (None).
+  the kernel never sees as a socket's drops: not known (None). Such a run says so
+  (:meth:`DropCounter.unjudged`: ``bus.receive_dropped_frames`` reported not judged, with why)
+  rather than leave the check out, which would read as nothing lost.
 
 Pure Linux: elsewhere every bus is "not known".
 """
@@ -110,12 +114,45 @@ def receive_buffer_bytes(bus: can.BusABC) -> int | None:
         return None
 
 
+#: Buses whose receive queue is a Python queue in this process, unbounded: nothing is dropped.
+_IN_PROCESS = frozenset({"VirtualBus", "LockstepBus"})
+#: The check a bus that cannot count its receive drops leaves unjudged (hil.checks).
+RECEIVE_DROPPED_CHECK = "bus.receive_dropped_frames"
+
+
+def _innermost(bus: can.BusABC) -> can.BusABC:
+    """The python-can bus under the bench's wrappers (a ``FaultBus``'s ``inner``/``bus``)."""
+    seen = set()
+    while id(bus) not in seen:
+        seen.add(id(bus))
+        inner = getattr(bus, "inner", None) or getattr(bus, "bus", None)
+        if not isinstance(inner, can.BusABC):
+            break
+        bus = inner
+    return bus
+
+
 def can_lose_silently(bus: can.BusABC) -> bool:
-    """Whether ``bus`` could drop frames this module cannot count (False for the virtual bus,
-    whose queue is unbounded, and for the sockets it counts)."""
-    if type(bus).__name__ == "VirtualBus":
+    """Whether ``bus`` could drop frames this module cannot count: False for an in-process bus
+    (python-can's virtual bus, the lock-step bus: unbounded queues) and for a socket whose drops
+    the kernel counts here, seen through the bench's wrappers; True for anything else (slcan,
+    vendor drivers; any bus off Linux)."""
+    if type(_innermost(bus)).__name__ in _IN_PROCESS:
         return False
-    return receive_socket(bus) is None
+    return receive_drops(bus) is None
+
+
+def uncounted_why(bus: can.BusABC) -> str | None:
+    """Why frames ``bus`` loses cannot be counted (:func:`can_lose_silently`), None where they
+    are counted or cannot be lost: what a report says in place of a count."""
+    if not can_lose_silently(bus):
+        return None
+    kind = type(_innermost(bus)).__name__  # python-can's slcanBus, PcanBus: slcan, pcan
+    kind = kind[:-3].lower() if kind.endswith("Bus") and len(kind) > 3 else kind
+    return (f"this bus ({kind}) cannot tell whether frames were dropped before the bench read "
+            "them: a serial line or a driver's own queue may lose frames that no socket counts "
+            "(only udp_multicast and SocketCAN on Linux are counted, hil/bus/drops.py), so a "
+            "reply, command or heartbeat lost on the way would not show as lost")
 
 
 class DropCounter:
@@ -129,6 +166,14 @@ class DropCounter:
         self.bus = bus
         self.start = receive_drops(bus)
         self._last: int | None = 0 if self.start is not None else None
+
+    def unjudged(self) -> dict[str, str]:
+        """``{bus.receive_dropped_frames: why}`` for a bus that can lose frames uncounted (for
+        ``RunRecord.not_judged``), else empty. Read while the bus is open."""
+        if self.start is not None:
+            return {}
+        why = uncounted_why(self.bus)
+        return {} if why is None else {RECEIVE_DROPPED_CHECK: why}
 
     def read(self) -> int | None:
         """Frames dropped since this counter was made; None where the bus cannot tell. After

@@ -147,7 +147,8 @@ def evaluate(
     """Every check of ``record``, judged by the default limits with ``limits`` applied; with
     ``rejected`` (frames the bench rejected, by kind) also ``bus.rejected_frames``; with
     ``receive_dropped`` (frames the receiver's socket dropped, where the bus can tell:
-    :mod:`hil.bus.drops`) also ``bus.receive_dropped_frames``."""
+    :mod:`hil.bus.drops`) also ``bus.receive_dropped_frames``, which is reported not judged
+    instead where ``record.not_judged`` says the bus cannot tell."""
     deadband = float(np.max(record.deadband_lbf)) if record.samples else math.inf
     limits = dict(limits or {})
     if SETTLING in limits and RECOVERY not in limits:
@@ -169,6 +170,12 @@ def evaluate(
         out += bus.measure(rejected)
     if receive_dropped is not None:
         out += bus.measure_dropped(receive_dropped, lim)
+    elif RECEIVE_DROPPED_CHECK in record.not_judged:
+        # A bus that cannot count its drops (slcan, a vendor driver): shown not judged, with
+        # why, where a missing line would read as nothing lost.
+        spec = SPECS[RECEIVE_DROPPED_CHECK]
+        out.append(Measurement.unjudged(spec.name, spec.unit, lim[spec.name],
+                                        record.not_judged[spec.name]))
     if record.not_judged:
         out = [Measurement.unjudged(m.name, m.unit, m.limit, record.not_judged[m.name])
                if m.name in record.not_judged else m for m in out]

@@ -407,7 +407,8 @@ class ClosedLoop:
         self._settle_bus_failure(final=True)
         builder.final_cylinder_air_kg = run.state.cylinder_air_kg
         record = builder.build(None if aborted else self.scenario.duration_s)
-        record.not_judged = unjudged_checks(self.codec)
+        # A bus that cannot count what it drops says so (hil.bus.drops), not nothing at all.
+        record.not_judged = {**unjudged_checks(self.codec), **drops.unjudged()}
         record.reply_contract = contract  # what controller.failures needs to see nobody there
         return LoopResult(
             record=record,
