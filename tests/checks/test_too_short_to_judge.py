@@ -3,9 +3,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
 from hil.checks import (
@@ -52,12 +49,14 @@ def test_hil_check_of_its_files_says_the_same(short_run, what):
     assert hold.judged and not hold.passed and "too short to judge" in hold.detail
 
 
-def test_the_command_line_exits_inconclusive(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "hil", "run", "--no-dashboard", "--scenario",
-                           "paper-step", "--duration", "0.1", "--out", str(tmp_path / "r")],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2, done.stdout + done.stderr
-    assert "verdict: inconclusive" in done.stdout and "too short to judge" in done.stdout
+def test_the_command_line_exits_inconclusive(tmp_path, capsys):
+    from hil.cli import main
+
+    code = main(["run", "--no-dashboard", "--scenario", "paper-step", "--duration", "0.1",
+                 "--html", "off", "--out", str(tmp_path / "r")])
+    out = " ".join(capsys.readouterr().out.split())
+    assert code == 2, out
+    assert "verdict: inconclusive" in out and "too short to judge" in out
 
 
 def test_a_run_long_enough_passes_and_a_lowered_limit_is_honoured():

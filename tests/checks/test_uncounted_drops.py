@@ -26,8 +26,8 @@ from hil.runner.run import RunOptions, run_bench
 def slcan_run(tmp_path_factory):
     """A fast run with the stub as a process behind a real slcan adapter on a pty."""
     out = tmp_path_factory.mktemp("slcan")
-    # Lowered on purpose: 2 s cannot judge stability; this test is about the bus.
-    result = run_bench(RunOptions(controller="kf", bus="slcan-pty", duration_s=2.0,
+    # Lowered on purpose: 1 s cannot judge stability; this test is about the bus.
+    result = run_bench(RunOptions(controller="kf", bus="slcan-pty", duration_s=1.0,
                                   out_dir=out, limits={LONGEST_HOLD_CHECK: 1.0}))
     return result, out
 
