@@ -88,8 +88,11 @@ def test_a_fast_run_counts_stray_datagrams_and_passes(netns, tmp_path):
 
 
 def test_a_real_time_run_counts_stray_datagrams_and_is_judged_as_normal(netns, tmp_path):
+    # 6 s is too short to judge stability: the limit is lowered on purpose, this is about the
+    # strays.
     report, sent, said = _run_with_strays(netns, tmp_path / "rt", "--realtime",
-                                          "--duration", "6")
+                                          "--duration", "6", "--limit",
+                                          "record.longest_hold_s=6")
     errors = report["bus"]["rejected"].get("bus_errors", 0)
     assert 100 <= errors <= sent, (errors, sent)  # a stray every 20 ms for 6 s
     assert report["controller_failures"] == [], said

@@ -58,7 +58,13 @@ def board(tmp_path):
 #: hook before each run, every run's files, a real-time pass over slcan) does not need the
 #: length, and the page's test as written, 30 s and 60 s, passes in lock-step in
 #: test_the_first_session_passes_in_simulated_time.
-REAL_TIME_DURATIONS = {"duration_s=30": "duration_s=6", "duration_s=60": "duration_s=10"}
+#: The page's runs, shortened for the wall clock's sake; too short to judge stability
+#: (record.longest_hold_s), so the limit is lowered with them, on purpose: the session's
+#: mechanics are what is tested, and the page's own runs are long enough.
+REAL_TIME_DURATIONS = {
+    "duration_s=30": 'duration_s=6, limits={"record.longest_hold_s": 6.0}',
+    "duration_s=60": 'duration_s=10, limits={"record.longest_hold_s": 10.0}',
+}
 
 
 def shortened(test: str) -> str:
