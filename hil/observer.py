@@ -134,6 +134,7 @@ class BusObserver(can.Listener):
         #: failed), or None: a watch that stopped receiving is never a pass.
         self.receiver_failed: str | None = None
         self._drops: DropCounter | None = None
+        self._uncounted: dict[str, str] = {}
         self._dropped_at_close: int | None = None
         #: The newest frame's own timestamp (the kernel's receive time on a live socket).
         self.last_stamp = -math.inf
@@ -148,6 +149,8 @@ class BusObserver(can.Listener):
         this observer never sees (:mod:`hil.bus.drops`). Call :meth:`close_drops` before the
         bus is shut down."""
         self._drops = DropCounter(bus)
+        # A bus that cannot count its drops says so in the record (hil.bus.drops).
+        self._uncounted = self._drops.unjudged()
 
     def close_drops(self) -> None:
         """Read the drop count a last time (the bus is about to be shut down)."""
@@ -349,7 +352,7 @@ class BusObserver(can.Listener):
         """The record so far (rows of LoadCell frames with a Setpoint known), with the checks
         the mapping's protocol leaves unjudged (:func:`hil.protocol.contract.unjudged_checks`)."""
         record = self.builder.build(None)
-        record.not_judged = unjudged_checks(self.codec, bystander=True)
+        record.not_judged = {**unjudged_checks(self.codec, bystander=True), **self._uncounted}
         record.reply_contract = self.codec.reply_contract
         return record
 

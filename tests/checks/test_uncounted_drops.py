@@ -81,3 +81,27 @@ def test_which_buses_can_lose_frames_uncounted(tmp_path):
     finally:
         virtual.shutdown()
         lockstep.shutdown()
+
+
+def test_a_watch_on_slcan_says_so_too():
+    """``hil watch``'s observer on python-can's slcan driver over a real pty."""
+    from firmware_stub.slcan_device import SlcanPtyBus
+    from hil.bus.open import open_bus
+    from hil.observer import BusObserver
+
+    device = SlcanPtyBus()
+    try:
+        host = open_bus(f"slcan:{device.device_path}@500000")
+        try:
+            observer = BusObserver()
+            observer.count_drops(host)
+            assert can_lose_silently(host)
+            observer.close_drops()
+        finally:
+            host.shutdown()
+    finally:
+        device.shutdown()
+    assert observer.receive_dropped is None  # not counted: no bus.receive_dropped_frames figure
+    # What hil watch judges: the record says why instead (evaluate shows it not judged).
+    assert "cannot tell whether frames were dropped" in \
+        observer.record().not_judged[RECEIVE_DROPPED_CHECK]
