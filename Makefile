@@ -6,10 +6,22 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint bench clean test-vcan soak
 
+# The mf4 extra stays out of the main venv: python-can imports asammdf (and pandas) at
+# `import can` when it is installed, about 0.5 s of CPU in every process that imports can
+# (docs/performance.md). Its one test runs in a venv of its own, .venv-mf4.
+MF4_VENV  ?= .venv-mf4
+MF4_STAMP := $(MF4_VENV)/.installed
+
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,plot,cluster,mf4]'
+	$(BIN)/python -m pip install --quiet -e '.[test,plot,cluster]'
+	touch $@
+
+$(MF4_STAMP): pyproject.toml
+	test -x $(MF4_VENV)/bin/python || $(PYTHON) -m venv $(MF4_VENV)
+	$(MF4_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(MF4_VENV)/bin/python -m pip install --quiet -e '.[test,mf4]'
 	touch $@
 
 demo: $(STAMP)
@@ -18,16 +30,19 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-# Two passes (docs/testing.md): everything but the wall-clock tests on TEST_WORKERS xdist
-# workers, then the tests marked wallclock (real time, latency, prompt stops, tmux terminals)
-# alone, one at a time, so that no other test's load is beside them. Both always run.
+# Three passes (docs/testing.md): everything but the wall-clock and MF4 tests on TEST_WORKERS
+# xdist workers; the tests marked wallclock (real time, latency, prompt stops, tmux terminals)
+# alone, one at a time, so that no other test's load is beside them; the tests marked mf4 in
+# .venv-mf4. All always run.
 TEST_WORKERS ?= 2
-test: lint
+test: lint $(MF4_STAMP)
 	@status=0; \
-	echo "$(BIN)/pytest -q -n $(TEST_WORKERS) -m 'not wallclock'"; \
-	$(BIN)/pytest -q -n $(TEST_WORKERS) -m 'not wallclock' || status=$$?; \
-	echo "$(BIN)/pytest -q -m wallclock"; \
-	$(BIN)/pytest -q -m wallclock || status=$$?; \
+	echo "$(BIN)/pytest -q -n $(TEST_WORKERS) -m 'not wallclock and not mf4'"; \
+	$(BIN)/pytest -q -n $(TEST_WORKERS) -m 'not wallclock and not mf4' || status=$$?; \
+	echo "$(BIN)/pytest -q -m 'wallclock and not mf4'"; \
+	$(BIN)/pytest -q -m 'wallclock and not mf4' || status=$$?; \
+	echo "$(MF4_VENV)/bin/pytest -q -m mf4"; \
+	$(MF4_VENV)/bin/pytest -q -m mf4 || status=$$?; \
 	exit $$status
 
 # Real SocketCAN tests (tests/vcan) on vcan0 in a guest kernel under qemu; see docs/testing.md.
@@ -44,4 +59,4 @@ soak: $(STAMP)
 	$(BIN)/python bench/soak.py --duration $(SOAK_S)
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache build dist
+	rm -rf $(VENV) $(MF4_VENV) .pytest_cache .ruff_cache build dist

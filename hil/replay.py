@@ -90,9 +90,16 @@ def read_log(path: str | Path) -> can.io.generic.MessageReader:
     path = check_regular_file(path, "a bus log python-can reads", max_bytes=MAX_LOG_BYTES)
     try:
         return can.LogReader(str(path))
-    except ImportError as error:  # .mf4 without asammdf
+    except ImportError as error:
         raise ConfigError(f"python-can needs {error.name or 'a package'} to read this log "
                           "(MF4: pip install 'vbs-hil[mf4]')", source=str(path)) from None
+    except NotImplementedError:
+        if path.suffix.lower() != ".mf4":
+            raise
+        # python-can's MF4Reader without asammdf; its own message names python-can's extra,
+        # which would not reach this installation's hil.
+        raise ConfigError("reading an MF4 log needs asammdf: pip install 'vbs-hil[mf4]'",
+                          source=str(path)) from None
     except Exception as error:
         # asammdf's own MdfException (an empty or foreign .mf4) is no subclass of these.
         if not (isinstance(error, LOG_READ_ERRORS)

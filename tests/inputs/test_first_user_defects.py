@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import shutil
@@ -75,8 +76,9 @@ def test_bus_log_offers_only_what_python_can_reads_back(capsys, tmp_path):
     assert ".mf4" not in text and ".txt" not in text and ".blf" in text
 
 
+@pytest.mark.mf4
 def test_an_mf4_log_is_read_with_the_mf4_extra(capsys, tmp_path, good_run):
-    pytest.importorskip("asammdf", reason="the mf4 extra: pip install 'vbs-hil[mf4]'")
+    pytest.importorskip("asammdf", reason="the mf4 extra: make test runs this in .venv-mf4")
     mf4 = tmp_path / "bus.mf4"
     with can.LogReader(str(good_run / "bus.blf")) as reader, can.Logger(str(mf4)) as writer:
         for msg in reader:
@@ -94,6 +96,18 @@ def test_an_mf4_log_is_read_with_the_mf4_extra(capsys, tmp_path, good_run):
     empty.write_bytes(b"")
     code, err = hil(capsys, "check", empty)
     assert_refused(code, err, str(empty))
+
+
+def test_an_mf4_log_without_the_extra_names_the_extra(capsys, tmp_path):
+    if importlib.util.find_spec("asammdf") is not None:
+        pytest.skip("asammdf is installed here: the mf4 pass runs the reading test instead")
+    log = tmp_path / "bus.mf4"
+    log.write_bytes(b"MDF     4.10    ")  # what is in it is never reached without asammdf
+    for command in ("check", "replay"):
+        code, err = hil(capsys, command, log, *(["--bus", "virtual:mf4"] if command == "replay"
+                                                else []))
+        assert_refused(code, err, str(log))
+        assert "pip install 'vbs-hil[mf4]'" in err and "python-can with" not in err
 
 
 def test_the_matplotlib_hint_keeps_its_extra(tmp_path, monkeypatch):
