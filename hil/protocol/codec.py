@@ -5,19 +5,25 @@ A DBC is read once with cantools (strict) and a mapping (:mod:`hil.protocol.mapp
 bench's roles and which integrity scheme (:mod:`hil.protocol.integrity`) protects each message.
 :func:`load_codec` caches the compiled codec per (DBC, mapping).
 
-Packing has two paths, chosen per message (:func:`hil.protocol.mapping.is_fast`):
+Every message the mapping maps is compiled into straight-line code of its own
+(:mod:`hil.protocol.straight`) when it can be: not multiplexed, integer signals (Intel or
+Motorola), the DBC's length. That code takes the common case only; anything else (a value out of
+range, a CRC that fails, a length the DBC does not give) goes to the general path, which is the
+reference and raises every error. The general path packs in one of two ways, per message:
 
 - a hand-written packer for Intel, non-multiplexed integer signals: every raw value shifted into
-  one integer, ``int.to_bytes``; ``bench/bench_codec.py`` measures it against cantools' own
-  ``encode``/``decode`` side by side in one run (it pays several times over);
+  one integer, ``int.to_bytes``;
 - cantools' ``Message.encode``/``decode`` (raw values, ``scaling=False``) for everything else:
   Motorola byte order, multiplexed messages (the multiplexer set to the page the mapped
   signals are on), float signals, any length, CAN FD.
 
-Raw values are computed here either way, with cantools' own scaling rules, so both paths give
+``force_cantools`` (for the cross-checks) puts every message through cantools and no message
+through straight-line code. ``bench/bench_codec.py`` measures the three side by side in one run.
+
+Raw values are computed here either way, with cantools' own scaling rules, so every path gives
 the same bytes; ``tests/protocol`` checks bit for bit that they agree over every message of
-every DBC in the tests. Nothing about a layout is written here: change the DBC or the mapping
-and the codec follows.
+every DBC in the tests (``test_straight.py``: bytes, frames, errors and E2E counter state).
+Nothing about a layout is written here: change the DBC or the mapping and the codec follows.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from hil.errors import ConfigError, ProtocolError
 from hil.files import read_text
 from hil.paths import dbc_path, mapping_path
 from hil.protocol import mapping as mapping_mod
+from hil.protocol import straight
 from hil.protocol.frames import ControllerState, Frame, LoadCell, Setpoint, ValveCmd
 from hil.protocol.mapping import (
     BOOL,
@@ -205,6 +212,8 @@ class _Spec:
     is_fd: bool
     brs: bool
     fast: bool
+    signal_names: tuple[str, ...] = ()  # every signal packed, in ``raws`` order
+    field_order: tuple[str, ...] = ()  # the frame class's fields, in its __init__ order
     slot: int = 0  # index into a bus end's transmit and receive counter lists
 
 
@@ -346,6 +355,8 @@ def _compile(mm: MessageMap, where: str, force_cantools: bool) -> _Spec:
         is_fd=is_fd,
         brs=is_fd,
         fast=fast,
+        signal_names=tuple(names),
+        field_order=tuple(f.name for f in fields(mm.frame)),
     )
 
 
@@ -381,6 +392,17 @@ class Codec:
         self._known = f"{kind} {listing}"
         for slot, spec in enumerate(self._by_type.values()):
             spec.slot = slot
+        # Straight-line code per message (hil.protocol.straight), but for the reference codec.
+        self._encoders: dict[type, Any] = {}
+        self._decoders: dict[tuple[int, bool], Any] = {}
+        self._straight: set[type] = set()
+        for frame, spec in self._by_type.items():
+            if force_cantools or not straight.eligible(spec):
+                continue
+            encoder, decoder = straight.compile_spec(spec, _counter_error, _out_of_sequence)
+            self._encoders[frame] = encoder
+            self._decoders[(spec.frame_id, spec.extended)] = decoder
+            self._straight.add(frame)
         # A bus end's own state (endpoint()); None in the shared codec, which keeps none.
         self._tx: list[int] | None = None
         self._rx: list[int | None] | None = None
@@ -508,8 +530,10 @@ class Codec:
         raise KeyError(f"{frame_type.__name__} has no field {field!r} in this mapping")
 
     def uses_fast_path(self, frame_type: type) -> bool:
-        """Whether the hand-written packer serves ``frame_type`` (else cantools does)."""
-        return self._spec_of(frame_type).fast
+        """Whether straight-line code (:mod:`hil.protocol.straight`) serves ``frame_type``
+        (else the general path, through cantools or the hand-written packer)."""
+        self._spec_of(frame_type)
+        return frame_type in self._straight
 
     def _spec_of(self, frame_type: type) -> _Spec:
         try:
@@ -532,6 +556,18 @@ class Codec:
             FrameError: kind ``"range"`` if a value is outside its signal's range or value table.
             TypeError: if ``frame`` is not one of the mapped frame classes.
         """
+        if not beyond_range:
+            encoder = self._encoders.get(type(frame))
+            if encoder is not None:
+                msg = encoder(frame, self._tx)
+                if msg is not None:
+                    return msg
+        # Anything the straight-line code does not take (and it has changed nothing then).
+        return self._encode_general(frame, beyond_range)
+
+    def _encode_general(self, frame: Frame, beyond_range: bool) -> can.Message:
+        """:meth:`encode` for every message and every case: the reference the straight-line
+        code agrees with, and what raises each error."""
         spec = self._by_type.get(type(frame))
         if spec is None:
             raise TypeError(f"not a frame of {self.path.name} (or not mapped): {frame!r}")
@@ -605,6 +641,17 @@ class Codec:
                 integrity check fails) or ``"range"`` (a value outside its range or value
                 table). The message names the frame and what was expected.
         """
+        decoder = self._decoders.get((msg.arbitration_id, msg.is_extended_id))
+        if decoder is not None and not msg.is_error_frame:
+            frame = decoder(msg, self._rx)
+            if frame is not None:
+                return frame
+        # Anything the straight-line code does not take (and it has changed nothing then).
+        return self._decode_general(msg)
+
+    def _decode_general(self, msg: can.Message) -> Frame:
+        """:meth:`decode` for every message and every case: the reference the straight-line
+        code agrees with, and what raises each error."""
         spec = self._by_key.get((msg.arbitration_id, msg.is_extended_id))
         if spec is None or msg.is_error_frame:
             raise self._unknown_error(msg)
@@ -623,10 +670,9 @@ class Codec:
                 "crc", f"{spec.label}: {problem}; data {bytes(data).hex(' ')}",
                 frame_id=spec.frame_id, frame_name=spec.name)
         if spec.own_counter_index is not None and self._rx is not None:
-            problem = self._out_of_sequence(spec, counter)
+            problem = _out_of_sequence(self._rx, spec, counter)
             if problem is not None:
-                raise FrameError("counter", f"{spec.label}: {problem}",
-                                 frame_id=spec.frame_id, frame_name=spec.name)
+                raise _counter_error(spec, problem)
         kwargs = dict(spec.defaults) if spec.defaults else {}
         for f in spec.fields:
             raw = raws[f.index]
@@ -651,23 +697,6 @@ class Codec:
                 value = raw
             kwargs[f.name] = value
         return spec.cls(**kwargs)
-
-    def _out_of_sequence(self, spec: _Spec, counter: int) -> str | None:
-        """The E2E receiver's counter check (E2E_P01Check/E2E_P02Check): None if ``counter``
-        follows the last one received by 1 to ``max_delta`` (the first is taken as it is),
-        else why not. The counter is remembered either way."""
-        rx = self._rx
-        last = rx[spec.slot]
-        rx[spec.slot] = counter
-        if last is None:
-            return None
-        delta = (counter - last) % spec.own_counter_modulus
-        if 1 <= delta <= spec.max_delta:
-            return None
-        what = "repeated" if delta == 0 else "wrong sequence"
-        return (f"E2E counter {spec.own_counter_signal} {counter} after {last}: {what} "
-                f"(in sequence: {last} + 1" + (f" to + {spec.max_delta}" if spec.max_delta > 1
-                                               else "") + ")")
 
     # --- error messages (off the hot path) --------------------------------------------------
 
@@ -716,6 +745,28 @@ class Codec:
             frame_id=spec.frame_id,
             frame_name=spec.name,
         )
+
+
+def _out_of_sequence(rx: list, spec: _Spec, counter: int) -> str | None:
+    """The E2E receiver's counter check (E2E_P01Check/E2E_P02Check) of a bus end's receive
+    counters ``rx``: None if ``counter`` follows the last one received by 1 to ``max_delta``
+    (the first is taken as it is), else why not. The counter is remembered either way."""
+    last = rx[spec.slot]
+    rx[spec.slot] = counter
+    if last is None:
+        return None
+    delta = (counter - last) % spec.own_counter_modulus
+    if 1 <= delta <= spec.max_delta:
+        return None
+    what = "repeated" if delta == 0 else "wrong sequence"
+    return (f"E2E counter {spec.own_counter_signal} {counter} after {last}: {what} "
+            f"(in sequence: {last} + 1" + (f" to + {spec.max_delta}" if spec.max_delta > 1
+                                           else "") + ")")
+
+
+def _counter_error(spec: _Spec, problem: str) -> FrameError:
+    return FrameError("counter", f"{spec.label}: {problem}", frame_id=spec.frame_id,
+                      frame_name=spec.name)
 
 
 def _read_dbc(path: Path) -> cantools.database.can.Database:

@@ -10,7 +10,7 @@ NaN (the estimate) or the field's default, and is left out when encoding.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields
 from enum import IntEnum
 
 
@@ -39,6 +39,39 @@ class ControllerState(IntEnum):
     FAULT = 3
 
 
+def _quick_init(cls: type) -> type:
+    """Give a frozen, slotted dataclass an ``__init__`` that stores each field through its
+    slot's descriptor, the same signature and defaults as the one dataclass wrote.
+
+    Dataclass' frozen ``__init__`` stores each field with ``object.__setattr__(self, name,
+    value)``, a global, an attribute and a name lookup per field; a slot's descriptor
+    ``__set__`` bound once does the same store for 40 % less of the constructor's time
+    (``bench/bench_codec.py``), and every sample builds two frames. Immutability, equality,
+    hashing, ``repr``, ``fields`` and ``replace`` are dataclass' own, untouched."""
+    names = [f.name for f in fields(cls)]
+    namespace: dict[str, object] = {}
+    params = []
+    for i, f in enumerate(fields(cls)):
+        if f.default_factory is not MISSING:  # pragma: no cover - no frame has one
+            return cls
+        if f.default is MISSING:
+            params.append(f.name)
+        else:
+            namespace[f"_d{i}"] = f.default
+            params.append(f"{f.name}=_d{i}")
+        namespace[f"_s{i}"] = getattr(cls, f.name).__set__
+    body = "".join(f"    _s{i}(self, {name})\n" for i, name in enumerate(names))
+    exec(f"def __init__(self, {', '.join(params)}):\n{body}", namespace)
+    init = namespace["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__module__ = cls.__module__
+    init.__annotations__ = dict(cls.__init__.__annotations__)
+    init.__doc__ = cls.__init__.__doc__
+    cls.__init__ = init
+    return cls
+
+
+@_quick_init
 @dataclass(frozen=True, slots=True)
 class Setpoint:
     """Mission -> controller (0x080, every 1000 ms and on change)."""
@@ -49,6 +82,7 @@ class Setpoint:
     counter: int = 0
 
 
+@_quick_init
 @dataclass(frozen=True, slots=True)
 class LoadCell:
     """Bench -> controller (0x100, every 100 ms): one load-cell sample."""
@@ -60,6 +94,7 @@ class LoadCell:
     motors_running: bool = False
 
 
+@_quick_init
 @dataclass(frozen=True, slots=True)
 class ValveCmd:
     """Controller -> bench (0x101): the answer to one accepted LoadCell frame."""
@@ -71,6 +106,7 @@ class ValveCmd:
     estimate_lbf: float = math.nan  # NaN: the controller reports no estimate
 
 
+@_quick_init
 @dataclass(frozen=True, slots=True)
 class ControllerStatus:
     """Controller -> bench (0x700): the heartbeat, with fault bits and rejected-frame counters."""
