@@ -156,6 +156,7 @@ def processes(rounds: int, before: str | None) -> None:
 #: Where a sampled frame's file puts it (the first pattern that matches its path).
 _PARTS = (
     ("codec (hil/protocol/codec.py)", "hil/protocol/codec.py"),
+    ("codec (hil/protocol/codec.py)", "hil/protocol/straight.py"),  # its generated code
     ("CRC (hil/protocol/integrity.py)", "hil/protocol/integrity.py"),
     ("frame and row constructors (generated __init__/__new__)", "<string>"),
     ("firmware stub's logic (firmware_stub/)", "firmware_stub/"),

@@ -24,6 +24,8 @@ Everything else (multiplexed pages, float signals, CAN FD padding) keeps the gen
 from __future__ import annotations
 
 import binascii
+import inspect
+import linecache
 from collections.abc import Callable
 from typing import Any
 
@@ -32,6 +34,25 @@ import can
 from hil.protocol import integrity
 
 _BOOL, _INT, _FLOAT, _ENUM, _COMMAND = "bool", "int", "float", "enum", "command"
+
+#: ``can.Message``'s parameters in python-can 4's order: called positionally when its
+#: signature still starts so (a keyword call costs 40 % more of the constructor), else by name.
+_MESSAGE_ARGS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame",
+                 "is_error_frame", "channel", "dlc", "data", "is_fd", "is_rx", "bitrate_switch")
+_POSITIONAL = tuple(inspect.signature(can.Message).parameters)[:len(_MESSAGE_ARGS)] == \
+    _MESSAGE_ARGS
+
+
+def _message(frame_id: int, extended: bool, dlc: int | None, fd: bool, brs: bool) -> str:
+    """A ``can.Message`` call as python-can's own constructor gets it from the general path."""
+    if _POSITIONAL:
+        head = f"_Message(0.0, {frame_id}, {extended}, False, False, None, {dlc}, data"
+        return head + (f", True, True, {brs})" if fd else ")")
+    if fd:
+        return (f"_Message(arbitration_id={frame_id}, is_extended_id={extended}, data=data, "
+                f"is_fd=True, bitrate_switch={brs})")
+    return (f"_Message(arbitration_id={frame_id}, is_extended_id={extended}, dlc={dlc}, "
+            f"data=data)")
 
 
 def eligible(spec: Any) -> bool:
@@ -230,12 +251,8 @@ def _encoder(spec: Any) -> Callable:
         shift = 8 * k
         src.line(f"data[{index}] = " + (f"({crc} >> {shift}) & 0xFF" if shift else
                                         f"{crc} & 0xFF" if len(where) > 1 else crc))
-    if spec.is_fd:
-        src.line(f"return _Message(arbitration_id={spec.frame_id}, is_extended_id="
-                 f"{spec.extended}, data=data, is_fd=True, bitrate_switch={spec.brs})")
-    else:
-        src.line(f"return _Message(arbitration_id={spec.frame_id}, is_extended_id="
-                 f"{spec.extended}, dlc={n}, data=data)")
+    src.line("return " + _message(spec.frame_id, spec.extended, None if spec.is_fd else n,
+                                  spec.is_fd, spec.brs))
     return _build(src, "encode", "frame, tx", spec)
 
 
@@ -313,7 +330,10 @@ def _build(src: _Source, kind: str, params: str, spec: Any) -> Callable:
     text = f"def {kind}({params}):\n" + "\n".join(src.lines) + "\n"
     namespace: dict[str, Any] = {"_Message": can.Message, "_hqx": binascii.crc_hqx,
                                  **src.names}
-    code = compile(text, f"<{kind} {spec.label}>", "exec")
+    # A file name a traceback (and bench_fast.py --profile) can place, its lines in linecache.
+    filename = f"<hil/protocol/straight.py: {kind} {spec.label} {id(spec):x}>"
+    linecache.cache[filename] = (len(text), None, text.splitlines(True), filename)
+    code = compile(text, filename, "exec")
     exec(code, namespace)  # our own source, from the DBC's numbers only
     fn = namespace[kind]
     fn.source = text  # for a reader (and the tests) to see what runs
