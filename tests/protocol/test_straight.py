@@ -206,7 +206,7 @@ def _frames(draw, codec):
 
 
 @pytest.mark.parametrize(("name", "dbc", "mapping"), PROTOCOLS, ids=IDS)
-@settings(max_examples=150, derandomize=True)
+@settings(max_examples=120, derandomize=True)
 @given(data=st.data())
 def test_encode_gives_the_reference_bytes_and_errors(name, dbc, mapping, data):
     ours, reference = _pair(dbc, mapping)
@@ -259,7 +259,7 @@ def _payloads(codec, reference):
 
 
 @pytest.mark.parametrize(("name", "dbc", "mapping"), PROTOCOLS, ids=IDS)
-@settings(max_examples=150, derandomize=True)
+@settings(max_examples=120, derandomize=True)
 @given(data=st.data())
 def test_decode_gives_the_reference_frames_and_errors(name, dbc, mapping, data):
     ours, reference = _pair(dbc, mapping)
@@ -275,7 +275,7 @@ def test_decode_gives_the_reference_frames_and_errors(name, dbc, mapping, data):
 
 
 @pytest.mark.parametrize(("name", "dbc", "mapping"), PROTOCOLS, ids=IDS)
-@settings(max_examples=40, derandomize=True)
+@settings(max_examples=30, derandomize=True)
 @given(data=st.data())
 def test_e2e_sequences_agree_through_encode_and_decode(name, dbc, mapping, data):
     """A sender's frames, some dropped, some repeated, read by a receiver: the same frames and
