@@ -222,6 +222,18 @@ def test_encode_gives_the_reference_bytes_and_errors(name, dbc, mapping, data):
         assert (_outcome(lambda f: ours.encode(f, beyond_range=True), frame)
                 == _outcome(lambda f: reference.encode(f, beyond_range=True), frame))
         assert ours._tx == reference._tx
+        if got[0] == "message" and ours.uses_fast_path(type(frame)):
+            # The straight-line decoder itself reads a good frame (a fallback to the general
+            # path would give the same answer, slower: this is what says it does not).
+            msg = can.Message(arbitration_id=got[1], is_extended_id=got[2], is_fd=got[3],
+                              bitrate_switch=got[4], dlc=got[5], data=bytearray(got[7]))
+            expected = _outcome(shared_reference.decode, msg)
+            straight = shared._decoders[(got[1], got[2])](msg, None)
+            if expected[0] == "frame":  # (not, e.g., E2E profile 1's invalid counter 15)
+                assert straight is not None
+                assert ("frame", type(straight).__name__, repr(straight)) == expected
+            else:
+                assert straight is None
         if got[0] == "message":
             # What cantools reads from the bytes is the frame's raw values.
             message = ours.message(type(frame))
@@ -320,6 +332,10 @@ def test_the_straight_line_code_calls_no_cantools(dbc, mapping, monkeypatch):
               Setpoint(setpoint_lbf=15.0, deadband_lbf=1.25),
               ControllerStatus(state=ControllerState.RUN, rejected_crc=3, counter=5)]
     for frame in frames:
+        # The straight-line functions themselves take these frames (no fallback).
+        msg = codec._encoders[type(frame)](frame, None)
+        assert msg is not None
+        assert codec._decoders[codec.frame_key(type(frame))](msg, None) is not None
         back = codec.decode(codec.encode(frame))
         assert type(back) is type(frame)
         for field in dataclasses.fields(frame):
