@@ -10,6 +10,12 @@ collects every ValveCmd:
 - **realtime**: paced by the frames' own timestamps through python-can's ``MessageSync``, with
   the replies collected as they come by a ``Notifier``.
 
+A LoadCell's counter is read through the codec (the mapping's ``counter`` role, wherever the DBC
+puts it), never from a fixed byte, and a reply is paired by the mapping's reply contract:
+``echo`` by the counter the ValveCmd echoes, ``any`` (a LoadCell without a counter) with the
+latest frame still waiting, as the loop pairs them (:mod:`hil.runner.pairing`). Under ``event``
+no command answers a frame: every one is counted in ``unmatched_replies``.
+
 The answer is a :class:`Playback`: numpy arrays, one row per LoadCell sent.
 """
 
@@ -34,9 +40,10 @@ from hil.runner.loop import REPLY_TIMEOUT_S
 class Playback:
     """What the controller answered to each LoadCell frame played to it.
 
-    Per LoadCell (arrays of one length): ``t_s`` (the frame's timestamp), ``counter``,
-    ``force_lbf`` (what was sent), ``answered``, ``fill``, ``vent``, ``estimate_lbf`` (NaN where
-    unanswered), ``latency_s`` (sent to answered, wall clock; NaN where unanswered).
+    Per LoadCell (arrays of one length): ``t_s`` (the frame's timestamp), ``counter`` (as the
+    codec reads it; -1 where the frame has none), ``force_lbf`` (what was sent), ``answered``,
+    ``fill``, ``vent``, ``estimate_lbf`` (NaN where unanswered), ``latency_s`` (sent to
+    answered, wall clock; NaN where unanswered).
     """
 
     t_s: np.ndarray
@@ -95,6 +102,7 @@ class HilLink:
         self._ids = {codec.frame_id(ValveCmd): ValveCmd,
                      codec.frame_id(ControllerStatus): ControllerStatus}
         self._loadcell_id = codec.frame_id(LoadCell)
+        self._contract = codec.reply_contract
         self._on_close = on_close
         self._closed = False
 
@@ -147,7 +155,9 @@ class HilLink:
         }
         if n:
             self._rows["t_s"] -= bench[0].timestamp
-        self._waiting: dict[int, tuple[int, float]] = {}  # counter -> (row, sent wall time)
+        # key -> (row, sent wall time), oldest first; the key is the counter under ``echo``,
+        # the row otherwise.
+        self._waiting: dict[int, tuple[int, float]] = {}
         self._stats = {"unmatched": 0, "watchdog": 0, "heartbeats": 0}
         self._rejected: dict[str, int] = {}
         self._lock = threading.Lock()
@@ -164,17 +174,16 @@ class HilLink:
     def _play_lockstep(self, bench: list[can.Message], timeout_s: float) -> None:
         row = 0
         for msg in bench:
-            self._send(msg, row)
+            key = self._send(msg, row)
             if msg.arbitration_id != self._loadcell_id:
                 continue
-            counter = msg.data[3]
             deadline = time.perf_counter() + timeout_s
-            while counter in self._waiting and (left := deadline - time.perf_counter()) > 0:
+            while key in self._waiting and (left := deadline - time.perf_counter()) > 0:
                 reply = self.bus.recv(timeout=left)
                 if reply is not None:
                     self._on_reply(reply)
             with self._lock:
-                self._waiting.pop(counter, None)  # missed: a later echo is no longer its own
+                self._waiting.pop(key, None)  # missed: a later echo is no longer its own
             while (extra := self.bus.recv(timeout=0.0)) is not None:
                 self._on_reply(extra)
             row += 1
@@ -196,19 +205,30 @@ class HilLink:
 
     # -- frames ----------------------------------------------------------------------------
 
-    def _send(self, msg: can.Message, row: int) -> None:
+    def _send(self, msg: can.Message, row: int) -> int | None:
+        """Send ``msg``; for a LoadCell, the key its reply is awaited under."""
         out = can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data),
                           is_extended_id=msg.is_extended_id, dlc=msg.dlc)
+        key = None
         if msg.arbitration_id == self._loadcell_id:
             rows = self._rows
-            with contextlib.suppress(FrameError):
+            counter = None
+            try:
                 frame = self.codec.decode(out)
+            except FrameError:
+                # A frame played broken on purpose (a bad CRC, out of range) still carries its
+                # counter where the DBC puts it; the controller may answer it or not.
+                counter = self.codec.wire_counter(out)
+            else:
                 rows["force_lbf"][row] = frame.force_lbf
-            counter = out.data[3]
-            rows["counter"][row] = counter
-            with self._lock:
-                self._waiting[counter] = (row, time.perf_counter())
+                counter = frame.counter
+            rows["counter"][row] = -1 if counter is None else counter
+            key = {"echo": counter, "any": row}.get(self._contract)  # event: none awaited
+            if key is not None:
+                with self._lock:
+                    self._waiting[key] = (row, time.perf_counter())
         self.bus.send(out)
+        return key
 
     def _on_reply(self, msg: can.Message) -> None:
         wall = time.perf_counter()
@@ -227,7 +247,12 @@ class HilLink:
             self._stats["watchdog"] += 1
             return
         with self._lock:
-            waiting = self._waiting.pop(frame.echo_counter, None)
+            if self._contract == "echo":
+                waiting = self._waiting.pop(frame.echo_counter, None)
+            elif self._contract == "any" and self._waiting:
+                waiting = self._waiting.pop(next(reversed(self._waiting)))
+            else:
+                waiting = None
         if waiting is None:
             self._stats["unmatched"] += 1
             return

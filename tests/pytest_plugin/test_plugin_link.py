@@ -5,6 +5,11 @@ from __future__ import annotations
 import pytest
 from conftest import run
 
+from hil.paths import fixtures_dir
+from tests.protocol.mappings import counterless_mapping
+
+FIXTURES = fixtures_dir()
+
 pytest_plugins = ["pytester"]
 
 PLAY = """
@@ -66,3 +71,40 @@ def test_each_test_gets_a_virtual_channel_of_its_own(pytester):
             assert len(CHANNELS) == n + 1
     """)
     run(pytester).assert_outcomes(passed=3)
+
+
+ALT_PLAY = """
+from hil.protocol import LoadCell, Setpoint, SetpointMode
+
+
+def test_play(hil_link):
+    with hil_link("ma", deadband_lbf=5.0) as link:
+        frames = []
+        for k in range(40):  # past the 4-bit counter's wrap, twice
+            for frame in ([Setpoint(30.0, 5.0, SetpointMode.REGULATE, k & 0xF)] if k % 10 == 0
+                          else []) + [LoadCell(40.0, k & 0xF)]:
+                msg = link.codec.encode(frame)
+                msg.timestamp = k / 10
+                frames.append(msg)
+        playback = link.play(frames, reply_timeout_s=2.0)
+    assert playback.frames == 40
+    assert list(playback.counter) == [k & 0xF for k in range(40)]
+    assert playback.missed == 0 and playback.unmatched_replies == 0, playback
+    assert playback.fill.all() and not playback.vent.any()  # 40 lbf is above 30 +- 5: fill
+"""
+
+
+def test_playback_reads_the_counter_where_the_users_dbc_puts_it(pytester):
+    # fixtures/vbs-alt.dbc: a Motorola 4-bit counter in byte 3's high nibble, beside flag bits;
+    # a fixed byte read as the counter would await echoes that never come, and miss them all.
+    pytester.makepyfile(test_alt=ALT_PLAY)
+    run(pytester, f"--hil-dbc={FIXTURES / 'vbs-alt.dbc'}",
+        f"--hil-mapping={FIXTURES / 'vbs-alt.toml'}").assert_outcomes(passed=1)
+
+
+def test_playback_pairs_replies_by_arrival_when_the_loadcell_has_no_counter(pytester):
+    mapping = counterless_mapping(pytester.path)
+    pytester.makepyfile(test_alt=ALT_PLAY.replace(
+        "assert list(playback.counter) == [k & 0xF for k in range(40)]",
+        "assert (playback.counter == -1).all()"))
+    run(pytester, f"--hil-mapping={mapping}").assert_outcomes(passed=1)
