@@ -8,13 +8,20 @@ pytest plugin in one session growing at most 5 MB. This writes a throwaway test 
 every test. It runs that session in a child process (``python -m pytest``) and reports RSS after
 ``--warmup`` tests (imports, caches, the allocator's arenas), at the end, and the growth between.
 
-Usage: ``.venv/bin/python bench/bench_plugin_memory.py [--runs 200] [--duration 60]``
+With ``--baseline DIR`` (a source tree with ``hil`` and ``firmware_stub``, e.g. ``git archive
+b911b49 hil firmware_stub fixtures | tar -x -C DIR``) each round runs a session on that tree too,
+put first on ``PYTHONPATH``, beside the installed one: before and after side by side, in one
+invocation on one machine state.
+
+Usage: ``.venv/bin/python bench/bench_plugin_memory.py [--runs 200] [--duration 60]
+[--baseline DIR] [--rounds 1]``
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -49,8 +56,13 @@ def pytest_runtest_logfinish(nodeid, location):
 """
 
 
-def session(runs: int, duration_s: float, warmup: int) -> dict:
-    """One pytest session of ``runs`` hil_run tests; RSS after each test, MB."""
+def session(runs: int, duration_s: float, warmup: int, source: Path | None = None) -> dict:
+    """One pytest session of ``runs`` hil_run tests; RSS after each test, MB. ``source``: a
+    tree whose ``hil`` is imported instead of the installed one."""
+    env = dict(os.environ)
+    if source is not None:
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(source), *filter(None, [env.get("PYTHONPATH")])])
     with tempfile.TemporaryDirectory(prefix="bench-plugin-") as tmp:
         folder = Path(tmp)
         rss_file = folder / "rss.txt"
@@ -60,13 +72,14 @@ def session(runs: int, duration_s: float, warmup: int) -> dict:
         done = subprocess.run(
             [sys.executable, "-m", "pytest", "-q", "-p", "no:randomly", "-p", "no:cacheprovider",
              "--basetemp", str(folder / "base"), str(folder / "test_many_runs.py")],
-            cwd=folder, capture_output=True, text=True)
+            cwd=folder, capture_output=True, text=True, env=env)
         rss = [float(line) for line in rss_file.read_text().split()] if rss_file.exists() else []
     if done.returncode != 0 or len(rss) != runs:
         raise SystemExit(f"the session failed (exit {done.returncode}, {len(rss)} of {runs} "
                          f"tests):\n{done.stdout[-3000:]}\n{done.stderr[-2000:]}")
     after_warmup = rss[warmup - 1]
-    return {"runs": runs, "duration_s": duration_s, "warmup": warmup,
+    return {"source": str(source) if source else "installed", "runs": runs,
+            "duration_s": duration_s, "warmup": warmup,
             "rss_after_warmup_mb": after_warmup, "rss_end_mb": rss[-1],
             "rss_max_mb": max(rss), "growth_mb": rss[-1] - after_warmup,
             "growth_max_mb": max(rss[warmup:]) - after_warmup if runs > warmup else 0.0,
@@ -82,24 +95,34 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=60.0,
                         help="simulated seconds of each run (default 60)")
     parser.add_argument("--warmup", type=int, default=10)
+    parser.add_argument("--baseline", type=Path, default=None, metavar="DIR",
+                        help="also run each round on this source tree (before vs after)")
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="sessions of each tree, interleaved (default 1)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
     if not 0 < args.warmup < args.runs:
         parser.error("expected 0 < --warmup < --runs")
+    if args.baseline is not None and not (args.baseline / "hil" / "__init__.py").is_file():
+        parser.error(f"--baseline {args.baseline}: expected a tree with hil/__init__.py")
     from machine import describe
 
-    figures = session(args.runs, args.duration, args.warmup)
+    sources = [args.baseline, None] if args.baseline is not None else [None]
+    results = [session(args.runs, args.duration, args.warmup, source)
+               for _ in range(args.rounds) for source in sources]
     if args.json:
-        print(json.dumps({"machine": describe(), **figures}, indent=2))
+        print(json.dumps({"machine": describe(), "sessions": results}, indent=2))
         return 0
     print(describe())
-    print(f"{figures['runs']} hil_run tests of {figures['duration_s']:g} s simulated in one "
-          f"pytest session: RSS {figures['rss_after_warmup_mb']:.1f} MB after "
-          f"{figures['warmup']}, {figures['rss_end_mb']:.1f} MB at the end (max "
-          f"{figures['rss_max_mb']:.1f}): growth {figures['growth_mb']:+.2f} MB (first half "
-          f"{figures['growth_first_half_mb']:+.2f}, second half "
-          f"{figures['growth_second_half_mb']:+.2f}) "
-          f"(target <= 5 MB: {'met' if figures['growth_mb'] <= 5 else 'NOT met'})")
+    for figures in results:
+        print(f"{figures['source']}: {figures['runs']} hil_run tests of "
+              f"{figures['duration_s']:g} s simulated in one pytest session: RSS "
+              f"{figures['rss_after_warmup_mb']:.1f} MB after {figures['warmup']}, "
+              f"{figures['rss_end_mb']:.1f} MB at the end (max {figures['rss_max_mb']:.1f}): "
+              f"growth {figures['growth_mb']:+.2f} MB (first half "
+              f"{figures['growth_first_half_mb']:+.2f}, second half "
+              f"{figures['growth_second_half_mb']:+.2f}) "
+              f"(target <= 5 MB: {'met' if figures['growth_mb'] <= 5 else 'NOT met'})")
     return 0
 
 

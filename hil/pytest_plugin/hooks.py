@@ -13,7 +13,14 @@ import pytest
 from hil.checks.measurement import format_figure
 from hil.pytest_plugin import hookspec
 from hil.pytest_plugin.options import resolve_options
-from hil.pytest_plugin.result import PROPERTY_PREFIX, TEST_CHECKS
+from hil.pytest_plugin.result import (
+    INFO,
+    PASSED,
+    PROPERTY_PREFIX,
+    RUN,
+    TEST_CHECKS,
+    parse_name_values,
+)
 from hil.pytest_plugin.session import (
     FEATURES,
     HIL_FIXTURES,
@@ -97,10 +104,13 @@ def pytest_runtest_makereport(
     item: pytest.Item, call: pytest.CallInfo
 ) -> Generator[None, pytest.TestReport, pytest.TestReport]:
     """Every check goes into ``item.user_properties`` (the JUnit XML's properties) before the
-    report of each phase is made."""
+    report of each phase is made. After the teardown's, the test's checks are let go: pytest
+    keeps every item to the end of the session, and the properties say all they said."""
     checks = item.stash.get(TEST_CHECKS, None)
     if checks is not None:
         checks.flush(item.user_properties)
+        if call.when == "teardown":
+            del item.stash[TEST_CHECKS]
     return (yield)
 
 
@@ -110,12 +120,18 @@ def _checks_from(properties: list[tuple[str, object]]) -> FailedTest:
         match = _PROPERTY.match(str(name))
         if not match:
             continue
+        run = int(match.group(1) or 1)
+        key = match.group(2)
+        if key in (PASSED, INFO):
+            outcome = "pass" if key == PASSED else "info"
+            failed.checks += [(f"{run}", {"name": check, "value": figure, "outcome": outcome})
+                              for check, figure in parse_name_values(str(value))]
+            continue
         try:
             data = json.loads(str(value))
         except ValueError:
             continue
-        run = int(match.group(1) or 1)
-        if match.group(2) == "run":
+        if key == RUN:
             failed.runs.append({**data, "index": run})
         else:
             failed.checks.append((f"{run}", data))
@@ -127,7 +143,7 @@ def format_check(d: dict) -> str:
     value = d.get("value")
     shown = "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) \
         else format_figure(float(value), 6)
-    text = f"{d['name']} = {shown} {d.get('unit', '')}"
+    text = f"{d['name']} = {shown}" + (f" {d['unit']}" if d.get("unit") else "")
     if d.get("limit"):
         text += f" (limit {d['limit']})"
     text += f": {str(d.get('outcome', '')).upper()}"

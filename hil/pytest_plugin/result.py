@@ -17,8 +17,13 @@ from hil.checks import Limit, Measurement, Outcome, RunRecord, Verdict, at_least
 from hil.runner.run import RunResult
 
 #: ``item.user_properties`` names: ``hil:<check>`` for the first run of a test, ``hil[2]:<check>``
-#: for its second, ...; ``hil:run`` describes the run itself.
+#: for its second, ...; ``hil:run`` describes the run itself, ``hil:passed`` and ``hil:info`` its
+#: passing and information-only checks in one line each.
 PROPERTY_PREFIX = "hil"
+#: The run's own properties (no check is named so: check names have a dot).
+RUN, PASSED, INFO = "run", "passed", "info"
+#: Between two ``name=value`` items of ``hil:passed`` and ``hil:info``.
+SEPARATOR = "; "
 
 
 @dataclass(frozen=True, repr=False)
@@ -67,6 +72,29 @@ def measurement_json(m: Measurement) -> str:
                                              "detail")}, ensure_ascii=False)
 
 
+def in_full(m: Measurement) -> bool:
+    """Whether a check is written as a property of its own, in full: one that failed, or one
+    with a limit that could not be judged (no value). Those say why a run failed or was
+    inconclusive; the passing ones and information go into one compact line each."""
+    return m.outcome is Outcome.FAIL or (m.limit is not None and not m.judged) or (
+        m.limit is not None and not math.isfinite(m.value))
+
+
+def name_value(m: Measurement) -> str:
+    """``name=value`` of a compact line: the value to 6 significant digits (``nan`` if none);
+    the unit, limit and when are in the run's ``report.json``."""
+    return f"{m.name}={m.value:.6g}"
+
+
+def parse_name_values(text: str) -> list[tuple[str, float]]:
+    """The ``(name, value)`` pairs of a compact ``hil:passed`` or ``hil:info`` line."""
+    out = []
+    for item in text.split(SEPARATOR) if text else ():
+        name, _, value = item.rpartition("=")
+        out.append((name, float(value)))
+    return out
+
+
 @dataclass
 class RunEntry:
     """One run of a test: what it was and how each check came out (overrides included)."""
@@ -81,6 +109,30 @@ class RunEntry:
     @property
     def prefix(self) -> str:
         return PROPERTY_PREFIX if self.index == 1 else f"{PROPERTY_PREFIX}[{self.index}]"
+
+    def properties(self) -> list[tuple[str, str]]:
+        """The run's JUnit properties: ``run`` (what it was, its verdict, its folder and
+        ``report.json``, how many checks came out how), each failed or unjudged check in full
+        (:func:`in_full`), then the passing checks and the information as ``name=value``
+        lines. Every check of the run with its unit, limit and when is in ``report.json``."""
+        full = [m for m in self.checks.values() if in_full(m)]
+        passed = [m for m in self.checks.values() if not in_full(m) and m.outcome is Outcome.PASS]
+        info = [m for m in self.checks.values() if not in_full(m) and m.outcome is Outcome.INFO]
+        report = self.out_dir / "report.json" if self.out_dir is not None else None
+        counts = {"checks": len(self.checks), "failed": sum(m.outcome is Outcome.FAIL
+                                                            for m in full),
+                  "not_judged": sum(m.outcome is not Outcome.FAIL for m in full),
+                  "passed": len(passed), "info": len(info)}
+        out = [(f"{self.prefix}:{RUN}", json.dumps({
+            "run": self.label, "description": self.description, "verdict": self.verdict,
+            "out_dir": str(self.out_dir) if self.out_dir else None,
+            "report": str(report) if report is not None and report.is_file() else None,
+            **counts}, ensure_ascii=False))]
+        out += [(f"{self.prefix}:{m.name}", measurement_json(m)) for m in full]
+        for key, group in ((PASSED, passed), (INFO, info)):
+            if group:
+                out.append((f"{self.prefix}:{key}", SEPARATOR.join(map(name_value, group))))
+        return out
 
 
 class TestChecks:
@@ -101,31 +153,36 @@ class TestChecks:
 
     def add_own(self, m: Measurement) -> None:
         name, n = m.name, 2
-        while name in self.own.checks:
+        while name in self.own.checks or name in (RUN, PASSED, INFO):
             name, n = f"{m.name}#{n}", n + 1
         self.own.checks[name] = m
 
     def properties(self) -> list[tuple[str, str]]:
-        """``(name, value)`` pairs for ``item.user_properties`` (every check, then run info)."""
+        """``(name, value)`` pairs for ``item.user_properties``: each run's
+        (:meth:`RunEntry.properties`), then the test's own measurements."""
         out = []
         for run in self.runs:
-            out.append((f"{run.prefix}:run", json.dumps({
-                "run": run.label, "description": run.description, "verdict": run.verdict,
-                "out_dir": str(run.out_dir) if run.out_dir else None}, ensure_ascii=False)))
-            out += [(f"{run.prefix}:{name}", measurement_json(m)) for name, m in run.checks.items()]
+            out += run.properties()
+        # The test's own measurements are few and its own: each in full.
         out += [(f"{PROPERTY_PREFIX}:{name}", measurement_json(m))
                 for name, m in self.own.checks.items()]
         return out
 
     def flush(self, user_properties: list[tuple[str, object]]) -> None:
         """Bring ``user_properties`` up to date: new checks appended, re-judged ones replaced."""
-        for name, value in self.properties():
+        now = dict(self.properties())
+        gone = {name for name in self._flushed if name not in now}  # re-judged to pass
+        for name, value in now.items():
             if self._flushed.get(name) == value:
                 continue
             if name in self._flushed:
-                user_properties[:] = [(n, v) for n, v in user_properties if n != name]
-            user_properties.append((name, value))
-            self._flushed[name] = value
+                gone.add(name)
+        if gone:
+            user_properties[:] = [(n, v) for n, v in user_properties if n not in gone]
+        for name, value in now.items():
+            if self._flushed.get(name) != value:
+                user_properties.append((name, value))
+        self._flushed = now
 
 
 class HilResult:

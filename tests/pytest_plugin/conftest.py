@@ -39,8 +39,17 @@ def junit_properties(path: Path) -> dict[str, dict[str, str]]:
 
 
 def check_property(properties: dict[str, str], name: str, run: int = 1) -> dict:
-    key = f"hil:{name}" if run == 1 else f"hil[{run}]:{name}"
-    return json.loads(properties[key])
+    """A check of a test's JUnit properties: its own property in full (failed, not judged),
+    or ``{"name", "value", "outcome"}`` from the run's compact ``passed`` or ``info`` line."""
+    prefix = "hil" if run == 1 else f"hil[{run}]"
+    if f"{prefix}:{name}" in properties:
+        return json.loads(properties[f"{prefix}:{name}"])
+    for line, outcome in (("passed", "pass"), ("info", "info")):
+        for item in properties.get(f"{prefix}:{line}", "").split("; "):
+            check, _, value = item.rpartition("=")
+            if check == name:
+                return {"name": name, "value": float(value), "outcome": outcome}
+    raise KeyError(f"no check {name!r} of run {run} in {sorted(properties)}")
 
 
 #: Inner runs leave out the plugins that have nothing to do with the bench: pytester restores

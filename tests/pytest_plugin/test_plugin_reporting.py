@@ -37,14 +37,16 @@ def test_the_docs_example_failing_names_the_check_its_value_limit_and_time(pytes
         "    files: *paper-step-ma-1.25lbf-seed0",
         "*short test summary info*",
     ])
-    # Every check is a JUnit property: name, value, limit, unit, outcome (and when, and why).
+    # Each failed check is a JUnit property of its own, in full: name, value, limit, unit,
+    # outcome, when and why; the passing ones are name=value on one line.
     cases = junit_properties(pytester.path / "junit.xml")
     props = cases["test_kalman_holds_the_tightest_band"]
     cycle = check_property(props, "stability.limit_cycle_segments")
     assert cycle["name"] == "stability.limit_cycle_segments"
     assert cycle["outcome"] == "fail" and cycle["limit"] == "<= 0" and cycle["unit"] == "count"
-    assert cycle["value"] >= 2 and cycle["at_s"] is not None
-    assert check_property(props, "valves.interlock_violations")["outcome"] == "pass"
+    assert cycle["value"] >= 2 and cycle["at_s"] is not None and cycle["detail"]
+    assert check_property(props, "valves.interlock_violations") == {
+        "name": "valves.interlock_violations", "value": 0.0, "outcome": "pass"}
     described = json.loads(props["hil:run"])
     assert described["verdict"] == "fail"
     # The run's files are in the test's own folder under --hil-out.
@@ -52,6 +54,61 @@ def test_the_docs_example_failing_names_the_check_its_value_limit_and_time(pytes
     assert {"report.json", "trace.csv", "bus.blf"} <= {p.name for p in folder.iterdir()}
     report = json.loads((folder / "report.json").read_text())
     assert report["verdict"] == "fail" and report["controller"]["kind"] == "ma"
+    # The XML names every check the run failed, each in full, and no other in full; the rest
+    # (every check with its unit, limit and when) is in the report.json it points to.
+    failed = {c["name"] for c in report["checks"] if c["outcome"] == "fail"}
+    assert len(failed) >= 2 and described["failed"] == len(failed)
+    assert pytester.path / described["report"] == folder / "report.json"
+    in_full = {name.split(":", 1)[1]: json.loads(value) for name, value in props.items()
+               if name.startswith("hil:") and name not in ("hil:run", "hil:passed", "hil:info")}
+    assert {n for n, c in in_full.items() if c["outcome"] == "fail"} == failed
+    assert all(c["value"] is None and c["detail"] for c in in_full.values()
+               if c["outcome"] != "fail")  # not judged, and why
+    passed = {c["name"] for c in report["checks"] if c["outcome"] == "pass"}
+    assert {item.split("=")[0] for item in props["hil:passed"].split("; ")} == passed
+    assert described["checks"] == len(report["checks"])
+
+
+def test_an_inconclusive_run_names_the_check_that_made_it_so_in_the_junit_xml(pytester):
+    # A bench self-check that fails makes the run inconclusive (the bench, not the controller):
+    # a JUnit reader sees the verdict and the check that judged the bench, not a pass.
+    pytester.makepyfile("""
+        def test_bench_late(hil_run):
+            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60,
+                             limits={"timing.bench_schedule_error_p99_us": -1.0})
+            assert result.passed, result.summary()
+    """)
+    result = run(pytester, "--junitxml=junit.xml")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines([
+        "  hil run paper-step (controller kf, *): verdict inconclusive, 1 of * checks failed",
+        "    timing.bench_schedule_error_p99_us = 0 us (limit <= -1): FAIL*"])
+    props = junit_properties(pytester.path / "junit.xml")["test_bench_late"]
+    described = json.loads(props["hil:run"])
+    assert described["verdict"] == "inconclusive" and described["failed"] == 1
+    late = check_property(props, "timing.bench_schedule_error_p99_us")
+    assert late["outcome"] == "fail" and late["limit"] == "<= -1" and late["unit"] == "us"
+    assert "timing.bench_schedule_error_p99_us" not in props["hil:passed"]
+    assert check_property(props, "timing.missed_replies")["outcome"] == "pass"
+
+
+def test_a_check_judged_again_moves_between_the_compact_line_and_its_own_property(pytester):
+    pytester.makepyfile("""
+        def test_rejudged(hil_run):
+            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60,
+                             limits={"timing.missed_replies": -1})
+            assert not result.passed
+            assert result.check("timing.missed_replies", at_most=0)  # passes now
+            assert result.check("valves.interlock_violations", at_least=1)  # fails now
+    """)
+    result = run(pytester, "--junitxml=junit.xml")
+    result.assert_outcomes(failed=1)
+    props = junit_properties(pytester.path / "junit.xml")["test_rejudged"]
+    assert "hil:timing.missed_replies" not in props
+    assert "timing.missed_replies=0" in props["hil:passed"].split("; ")
+    interlock = check_property(props, "valves.interlock_violations")
+    assert interlock["outcome"] == "fail" and interlock["limit"] == ">= 1"
+    assert "valves.interlock_violations" not in props["hil:passed"]
 
 
 def test_an_overridden_limit_fails_with_its_own_bound_and_replaces_the_property(pytester):
