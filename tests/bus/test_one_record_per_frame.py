@@ -52,14 +52,13 @@ def test_a_udp_multicast_run_logs_each_frame_once_with_its_sender(netns, tmp_pat
     assert {m.is_rx for m in frames if m.arbitration_id in BENCH_IDS} == {False}
     assert {m.is_rx for m in frames if m.arbitration_id in CONTROLLER_IDS} == {True}
     assert {m.channel for m in frames} == {channel}
+    if bus_log == "bus.blf":
+        # The same run, judged again by hil check from its folder and from its bus log alone
+        # (one run for both: a namespace and two processes cost seconds each).
+        _hil_check_of_the_bus_log_agrees_with_the_run(out, tmp_path)
 
 
-def test_hil_check_of_the_bus_log_agrees_with_the_run(netns, tmp_path):
-    out = tmp_path / "run"
-    done = _in_netns(netns, "run", "--controller", "kf", "--deadband", "2.5", "--bus",
-                     f"udp_multicast:{GROUP}", "--duration", "60", "--out", str(out),
-                     "--no-dashboard")
-    assert done.returncode == 0, done.stdout + done.stderr
+def _hil_check_of_the_bus_log_agrees_with_the_run(out, tmp_path) -> None:
     judged = {}
     for name, target in (("run", out), ("log", out / "bus.blf")):
         result = subprocess.run([sys.executable, "-m", "hil", "check", str(target), "--json",

@@ -11,6 +11,7 @@ bench's bus dead for the rest of the run ("the bus failed", blamed on the contro
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import textwrap
@@ -105,7 +106,10 @@ def test_a_real_time_run_counts_stray_datagrams_and_is_judged_as_normal(netns, t
 
 def test_hil_watch_counts_stray_datagrams_and_keeps_receiving(netns, tmp_path):
     out = tmp_path / "watched"
-    watch = _hil(netns, "watch", "--bus", f"udp_multicast:{GROUP}", "--duration", "12",
+    # Stopped with Ctrl-C once the run is over, not after a fixed time: a loaded machine took
+    # longer to start the run than a 12 s watch lasted (it saw 3.7 s of the 6 s run). 120 s
+    # only bounds a watch that never gets the signal.
+    watch = _hil(netns, "watch", "--bus", f"udp_multicast:{GROUP}", "--duration", "120",
                  "--no-dashboard", "--log", str(tmp_path / "watch.blf"))
     strays = None
     try:
@@ -118,6 +122,7 @@ def test_hil_watch_counts_stray_datagrams_and_keeps_receiving(netns, tmp_path):
         assert "Traceback" not in run_err, run_err
         sent = _stop(strays)
         strays = None
+        watch.send_signal(signal.SIGINT)
         said, err = watch.communicate(timeout=60)
     finally:
         for process in (watch, strays):

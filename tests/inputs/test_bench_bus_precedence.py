@@ -98,6 +98,7 @@ def test_hil_run_on_another_bus_gets_none_of_the_files_keywords(bench, capsys):
     assert "f_clock_mhz" not in opened["options"]
 
 
+@pytest.mark.wallclock
 def test_hil_run_takes_the_specs_bitrate_over_the_files(bench, capsys, board):  # noqa: F811
     (bench / "vbs-hil.toml").write_text(f'[bus]\nspec = "slcan:{board}"\nbitrate = 500000\n')
     code, _out, err = hil(capsys, "run", "--no-dashboard", "--controller", "external",

@@ -131,6 +131,7 @@ def test_the_bench_configs_bus_keywords_stay_off_another_bus(pytester, monkeypat
     assert "f_clock_mhz" not in result.stdout.str()
 
 
+@pytest.mark.wallclock
 def test_a_hil_bus_bitrate_beats_the_bench_configs_for_that_bus(pytester, monkeypatch,
                                                                 board):  # noqa: F811
     monkeypatch.delenv("VBS_HIL_CONFIG", raising=False)

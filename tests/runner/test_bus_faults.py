@@ -224,17 +224,30 @@ def test_in_real_time_the_babbler_is_a_node_of_its_own_and_delays_are_on_the_wir
     result = run(tmp_path, "bus.babble@1+2:rate_hz=200,frame_id=80", "bus.delay@1+2:delay_ms=30",
                  duration_s=4.0, fast=False)
     counts = result.report["bus"]["faults"]
-    # Wall-clock paced: about 400 frames in 2 s, whatever the machine's load does to a few.
-    assert 300 <= counts["bus.babble"] <= 410
+    # The babbler paces itself on absolute deadlines (it catches up after a stall): never more
+    # than 400 frames in 2 s, and every one of them on the wire.
+    assert counts["bus.babble"] <= 410
     assert len(wire(tmp_path, 0, 4, frame_id=80)) == counts["bus.babble"]
     assert counts["bus.delay"] == 20
     rec = result.loop.record
     window = in_window(result, 1, 3)
     assert np.nanmedian(rec.latency_s[window]) >= 0.03
-    # Each delayed frame is logged at the run time it left, not the one it was due.
-    sent = wire(tmp_path, 1, 2.95)
+    # Each delayed frame is logged at the run time it left, not the one it was due: at least
+    # 30 ms after its sample's time (counter k is sample k, 0.1 s apart); a late host only
+    # adds to that.
+    sent = [m for m in wire(tmp_path, 0, 4) if 10 <= CODEC.decode(m).counter < 30]
     assert len(sent) == 20
-    assert all(m.timestamp - round(m.timestamp, 1) >= 0.029 for m in sent)
+    assert all(m.timestamp - CODEC.decode(m).counter * 0.1 >= 0.029 for m in sent), [
+        (m.timestamp, CODEC.decode(m).counter) for m in sent]
+    # Too few babble frames is the babbler's fault only if the host let the bench keep its own
+    # schedule; a bench late beyond its self-check makes the run's wall-clock figures
+    # unjudgeable (the run says so itself: inconclusive), so the count is not judged then.
+    schedule = result.check("timing.bench_schedule_error_p99_us")
+    if schedule.passed:
+        assert counts["bus.babble"] >= 300, (counts, schedule.summary())
+    elif counts["bus.babble"] < 300:
+        pytest.skip(f"{counts['bus.babble']} babble frames in 2 s not judged: the bench was "
+                    f"late itself ({schedule.summary()})")
 
 
 class _StepClock:

@@ -249,6 +249,7 @@ def _stub_dies_with_bench(out: Path, spec: str, prefix: tuple[str, ...] = ()) ->
                 os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.wallclock
 def test_the_stub_dies_with_a_sigkilled_bench_on_slcan_pty(tmp_path):
     _stub_dies_with_bench(tmp_path / "run", "slcan-pty")
 

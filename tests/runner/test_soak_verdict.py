@@ -9,9 +9,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SOAK = Path(__file__).resolve().parents[2] / "bench" / "soak.py"
 
 
+@pytest.mark.wallclock
 def test_a_soak_whose_run_did_not_pass_is_a_failed_soak():
     done = subprocess.run([sys.executable, str(SOAK), "--duration", "3", "--every", "1"],
                           capture_output=True, text=True, timeout=120)

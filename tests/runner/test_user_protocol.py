@@ -98,9 +98,9 @@ def test_nothing_judged_is_inconclusive_never_a_pass():
 def test_alt_dbc_across_processes_over_udp_multicast(netns, tmp_path):
     """The stub as its own process speaking the alt DBC (--dbc/--mapping passed on), fast and
     in real time, over udp_multicast inside a private network namespace."""
-    # The real-time run asserts the protocol, not the timing: 8 s (80 frames each way) does that
-    # as well as a longer one.
-    for clock, duration in (("--fast", "60"), ("--realtime", "8")):
+    # The real-time run asserts the protocol, not the timing: 4 s (40 frames each way, 4
+    # heartbeats, every one decoded through the alt DBC) does that as well as a longer one.
+    for clock, duration in (("--fast", "60"), ("--realtime", "4")):
         out = tmp_path / clock.strip("-")
         done = subprocess.run(
             ["ip", "netns", "exec", netns, sys.executable, "-m", "hil", "run",
