@@ -100,7 +100,8 @@ def _session(folder: Path, board: str, *clock: str,
 @pytest.mark.wallclock
 def test_the_first_session_passes_in_simulated_time(board, tmp_path):
     """The page's files with the bench config's clock set to lock-step: the same board, the
-    same hook and test, judged without the wall clock, so it passes on a loaded machine too.
+    same hook and test, judged on the simulated clock but for the reply latency (a process
+    answers), which a loaded machine may fail alone: then it is not judged.
     (``--hil-fast`` beside the page's ``--hil-realtime`` is refused: one clock.)"""
     result, _resets = _session(tmp_path / "both", board, "--hil-fast")
     assert result.returncode == pytest.ExitCode.USAGE_ERROR  # --hil-fast and --hil-realtime
@@ -114,6 +115,10 @@ def test_the_first_session_passes_in_simulated_time(board, tmp_path):
         [str(BIN / "pytest"), "--hil-bus", f"slcan:{board}", "-p", "no:randomly", "-p",
          "no:cacheprovider", "-q"], cwd=folder, capture_output=True, text=True, timeout=400,
         env={k: v for k, v in os.environ.items() if not k.startswith(("CAN_", "VBS_"))})
+    if result.returncode == 1:
+        # The page's test asserts the reply latency, wall clock even in lock-step (a process
+        # answers): on a loaded machine only that may fail, and is then not judged.
+        _skip_if_only_timing_failed_under_load(result.stdout, "the reply latency")
     assert result.returncode == 0, result.stdout + result.stderr
     assert "2 passed" in result.stdout
 
@@ -134,9 +139,15 @@ def test_the_first_session_of_docs_real_board(board, tmp_path):
     assert len(reports) == 2
     if result.returncode == 0:
         return
+    _skip_if_only_timing_failed_under_load(output, "real time")
+    raise AssertionError(output)
+
+
+def _skip_if_only_timing_failed_under_load(output: str, what: str) -> None:
+    """Skip (not judged) a session whose only failed checks are timing ones, on a machine whose
+    load is above its cores: the wall clock it was judged on was the other sessions'."""
     failed = set(re.findall(r"^\s+(\w+\.\w+) = .*: FAIL", output, re.M))
     load, cores = os.getloadavg()[0], os.cpu_count() or 1
     if failed and all(name.startswith("timing.") for name in failed) and load > cores:
-        pytest.skip(f"real time judged on a machine with load {load:.1f} on {cores} cores: "
+        pytest.skip(f"{what} judged on a machine with load {load:.1f} on {cores} cores: "
                     f"only timing checks failed ({', '.join(sorted(failed))}); rerun it alone")
-    raise AssertionError(output)
