@@ -19,7 +19,6 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 from rich.console import Console
@@ -33,6 +32,7 @@ from hil.cli import exit_code
 from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
 from hil.cli.check import add_limit_argument, limits_from
 from hil.cli.config import add_bench_arguments, apply_args, bench_from_args
+from hil.cli.signals import stop_on_signals
 from hil.errors import ConfigError
 from hil.faults import FaultSchedule, FaultWindow, parse_fault
 from hil.runner.controller import LINKS
@@ -186,32 +186,6 @@ def _default_out(args: argparse.Namespace, base_folder: Path = Path("runs"),
 
 #: When ``hil run`` draws report.html (``--html``).
 HTML_WHEN = ("auto", "wait", "background", "off")
-
-
-#: The signals that stop a run like Ctrl-C does: the files are closed, the report says
-#: aborted, and ``hil run`` exits with the shell's code for the signal (128 + its number).
-STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
-                     if hasattr(signal, name))
-
-
-@contextlib.contextmanager
-def stop_on_signals(stop: threading.Event) -> Iterator[list[int]]:
-    """While inside, SIGTERM and SIGHUP set ``stop`` (the loop ends at its next sample, as after
-    ``q``); yields the list the signals received are appended to. Main thread only."""
-    received: list[int] = []
-
-    def handler(signum: int, _frame: object) -> None:
-        received.append(signum)
-        stop.set()
-
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
-    try:
-        yield received
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 def print_result(console: Console, result: RunResult) -> None:

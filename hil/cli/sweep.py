@@ -10,13 +10,9 @@ error, 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
-import signal
-import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +22,7 @@ from rich.table import Table
 from hil.benchconfig import load_bench_config
 from hil.cli import EXIT_ABORTED
 from hil.cli.argtypes import MAX_DEADBAND_LBF, bounded_int, deadband_lbf, duration_s
+from hil.cli.signals import stop_on_signals
 from hil.errors import ConfigError
 from hil.study.progress import StudyProgress
 
@@ -161,7 +158,7 @@ def _run(args: argparse.Namespace) -> int:
     backend = open_backend(args.dask, args.workers) if args.dask or args.workers else None
     # SIGTERM and SIGHUP stop a study as Ctrl-C does: what finished is kept and written.
     try:
-        with interrupt_on_signals() as received:
+        with stop_on_signals() as received:
             sweep = run_sweep(args.controller, args.deadband, args.seeds,
                               scenario=args.scenario, duration_s=args.duration,
                               workers=args.workers, root_seed=args.root_seed,
@@ -220,31 +217,6 @@ def _resolve(args: argparse.Namespace) -> None:
             setattr(args, name, None)
     if not hasattr(args, "resume"):
         args.resume = False
-
-
-@contextlib.contextmanager
-def interrupt_on_signals() -> Iterator[list[int]]:
-    """While inside, SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread, once: a
-    study's Ctrl-C path (queued cases cancelled, running ones stopped, what finished kept).
-    Yields the list the signal's number is put in (exit with ``128 + received[0]``); the old
-    handlers are back on leaving. ``hil sweep`` and ``hil tune`` both stop this way."""
-    received: list[int] = []
-
-    def handler(signum: int, _frame: object) -> None:
-        if not received:
-            received.append(signum)
-            raise KeyboardInterrupt
-
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        previous = {sig: signal.signal(sig, handler)
-                    for sig in (getattr(signal, n, None) for n in ("SIGTERM", "SIGHUP"))
-                    if sig}
-    try:
-        yield received
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 def _json_safe(value: Any) -> Any:

@@ -26,7 +26,7 @@ from hil.cli.argtypes import (
     duration_s,
     seed,
 )
-from hil.cli.sweep import interrupt_on_signals
+from hil.cli.signals import stop_on_signals
 from hil.errors import ConfigError
 
 #: Defaults: the paper's plant and scenario over the paper's range of bands. The budget at the
@@ -276,7 +276,7 @@ def _run(args: argparse.Namespace) -> int:
 
     # SIGTERM (a CI runner's stop) and SIGHUP stop the search as Ctrl-C does, as in hil sweep:
     # the running batch is dropped, the workers stop, what finished is printed and written.
-    with interrupt_on_signals() as received, runner:
+    with stop_on_signals() as received, runner:
         result = search(runner, grid, settings, on_batch=progress)
         wall = time.perf_counter() - start
         paper = paper_smallest(args.controller) \
