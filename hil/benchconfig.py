@@ -199,10 +199,9 @@ def _show(value: Any) -> str:
 def _parse_spec(spec: str, source: str) -> Any:
     """The parsed spec (``hil.bus.open.BusSpec``), None for ``virtual`` and ``slcan-pty`` (the
     bench's own, no python-can spec)."""
-    from hil.bus.open import BusSpecError, parse_bus_spec
-    from hil.runner.controller import SLCAN_PTY
+    from hil.bus.open import SPECIAL_BUSES, BusSpecError, parse_bus_spec
 
-    if spec in (SLCAN_PTY, "virtual"):
+    if spec in SPECIAL_BUSES:
         return None
     try:
         return parse_bus_spec(spec)
@@ -324,7 +323,7 @@ def parse_bench_config(table: Mapping[str, Any], path: Path, prefix: str = "") -
 
 
 def _read_bus(reader: _Reader, value: Any, config: BenchConfig) -> None:
-    from hil.bus.open import MAX_BITRATE, NO_BITRATE, BusSpecError, parse_bus_spec
+    from hil.bus.open import MAX_BITRATE, NO_BITRATE, SPECIAL_BUSES, BusSpecError, parse_bus_spec
 
     if isinstance(value, str):
         value = {"spec": value}
@@ -348,9 +347,7 @@ def _read_bus(reader: _Reader, value: Any, config: BenchConfig) -> None:
         spec = None
     parsed = None
     if spec is not None:
-        from hil.runner.controller import SLCAN_PTY
-
-        if spec not in (SLCAN_PTY, "virtual"):
+        if spec not in SPECIAL_BUSES:
             try:
                 parsed = parse_bus_spec(spec)
             except BusSpecError as error:

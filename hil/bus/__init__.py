@@ -15,6 +15,15 @@ With no spec, :func:`open_bus` defers to python-can's own configuration (``confi
 ours for what python-can already configures. Keyword arguments go to ``can.Bus`` as they are.
 """
 
-from hil.bus.open import BusSpec, BusSpecError, hears_own_frames, open_bus, parse_bus_spec
+from hil.bus.open import (
+    SLCAN_PTY,
+    SPECIAL_BUSES,
+    BusSpec,
+    BusSpecError,
+    hears_own_frames,
+    open_bus,
+    parse_bus_spec,
+)
 
-__all__ = ["BusSpec", "BusSpecError", "hears_own_frames", "open_bus", "parse_bus_spec"]
+__all__ = ["SLCAN_PTY", "SPECIAL_BUSES", "BusSpec", "BusSpecError", "hears_own_frames",
+           "open_bus", "parse_bus_spec"]

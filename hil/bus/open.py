@@ -20,6 +20,13 @@ SPEC_FORMAT = (
     "slcan:/dev/ttyACM0@500000, udp_multicast:239.74.163.2, pcan:PCAN_USBBUS1"
 )
 
+#: Bench bus spec meaning: start the stub as an slcan adapter on a pty and open that.
+SLCAN_PTY = "slcan-pty"
+#: Bus specs the bench takes that are not python-can specs to parse: ``virtual`` alone (a fresh
+#: channel per run) and :data:`SLCAN_PTY` (the stub's own adapter). Every reader of a spec
+#: (``--bus``, ``[bus]`` in a bench config, ``--hil-bus``) tells them apart with this one set.
+SPECIAL_BUSES = frozenset({"virtual", SLCAN_PTY})
+
 #: python-can interfaces that open a serial device (pyserial) named by the channel.
 SERIAL_INTERFACES = frozenset({"slcan", "serial", "robotell", "seeedstudio"})
 

@@ -35,8 +35,7 @@ from types import TracebackType
 
 from filelock import lock_descriptor, unlock_descriptor
 
-from hil.bus import parse_bus_spec
-from hil.runner.controller import SLCAN_PTY
+from hil.bus import SPECIAL_BUSES, parse_bus_spec
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 #: How long a session waits for an interface another session holds, by default: several
@@ -56,7 +55,7 @@ class LockError(Exception):
 
 def needs_lock(spec: str | None) -> bool:
     """True for a bus that other processes could be using at the same time."""
-    if spec is None or spec in ("virtual", SLCAN_PTY):
+    if spec is None or spec in SPECIAL_BUSES:
         return False
     return parse_bus_spec(spec).interface != "virtual"
 

@@ -33,13 +33,10 @@ from pathlib import Path
 import pytest
 
 from hil.benchconfig import CLOCKS, DEFAULT_STUB_START_TIMEOUT_S, load_bench_config
-from hil.bus import BusSpecError, parse_bus_spec
+from hil.bus import SPECIAL_BUSES, BusSpecError, parse_bus_spec
 from hil.errors import ConfigError
 from hil.pytest_plugin.locks import DEFAULT_TIMEOUT_S, parse_timeout
-from hil.runner.controller import CONTROLLERS, SLCAN_PTY
-
-#: Bus specs that are not python-can interfaces of their own.
-SPECIAL_BUSES = ("virtual", SLCAN_PTY)
+from hil.runner.controller import CONTROLLERS
 
 
 def parse_bus(text: str) -> str:

@@ -41,7 +41,7 @@ from firmware_stub.controllers import (
 from hil.benchconfig import DEFAULT_STUB_START_TIMEOUT_S
 from hil.bus import open_bus
 from hil.bus.lockstep import LockstepBus
-from hil.bus.open import opened_as
+from hil.bus.open import SLCAN_PTY, opened_as
 from hil.errors import ConfigError, ControllerError
 from hil.protocol import Codec
 
@@ -49,8 +49,6 @@ from hil.protocol import Codec
 STUB_CONTROLLERS = ("ma", "kf")
 #: What ``--controller`` names: a stub controller, or ``external`` (a board on the bus).
 CONTROLLERS = (*STUB_CONTROLLERS, "external")
-#: Bench bus spec meaning: start the stub as an slcan adapter on a pty and open that.
-SLCAN_PTY = "slcan-pty"
 #: Where a stub controller runs: stepped in the bench's thread, on a thread, as a process.
 LINKS = ("lockstep", "thread", "process")
 
