@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from hil.errors import HilError
 
@@ -33,16 +34,17 @@ class _Parser(argparse.ArgumentParser):
 PIPE_WIDTH = 120
 
 
-def console():
+def console(**options: Any):
     """The subcommands' rich Console: in a terminal, its width; into a pipe or a CI log, lines
     are never wrapped (a progress line stays one line for grep) and tables get
-    :data:`PIPE_WIDTH` columns instead of rich's default 80."""
+    :data:`PIPE_WIDTH` columns instead of rich's default 80. ``options`` go to rich's Console
+    as they are (``stderr=True``, ``highlight=False``)."""
     from rich.console import Console
 
-    out = Console()
+    out = Console(**options)
     if out.is_terminal:
         return out
-    return Console(width=PIPE_WIDTH, soft_wrap=True)
+    return Console(width=PIPE_WIDTH, soft_wrap=True, **options)
 
 
 def _subcommand_modules() -> list[str]:

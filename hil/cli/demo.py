@@ -21,9 +21,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from rich.console import Console
+    from hil.cli import console
 
-    Console(width=None if Console().is_terminal else 120).print(
+    console().print(
         "[bold]vbs-hil demo[/]: the paper's 30 lbf square-wave experiment (315 s at 20 ft) "
         "for the moving-average and Kalman controllers at ±7, ±5, ±2.5 and ±1.25 lbf, over "
         "the in-process virtual CAN bus in simulated time.", highlight=False)

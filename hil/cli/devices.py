@@ -15,9 +15,9 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-from rich.console import Console
 from rich.table import Table
 
+from hil.cli import console as cli_console
 from hil.cli.argtypes import seconds
 
 #: USB VID:PID → (what it is, slcan?).
@@ -110,9 +110,7 @@ def describe_port(port: Any) -> tuple[str, str, str]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    console = Console()
-    if not console.is_terminal:
-        console = Console(width=120)
+    console = cli_console()
     start = time.perf_counter()
     configs, failure = detected_configs(args.timeout)
     took = time.perf_counter() - start

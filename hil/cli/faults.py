@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from rich.console import Console
-
+from hil.cli import console as cli_console
 from hil.faults import FaultKind, Param, catalogue
 
 
@@ -50,7 +49,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    console = Console(highlight=False)
+    console = cli_console(highlight=False)
     kinds = list(catalogue().values())
     if args.kind:
         wanted = set(args.kind)

@@ -16,11 +16,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
 from rich.table import Table
 
 from hil.benchconfig import load_bench_config
 from hil.cli import EXIT_ABORTED
+from hil.cli import console as cli_console
 from hil.cli.argtypes import MAX_DEADBAND_LBF, bounded_int, deadband_lbf, duration_s
 from hil.cli.signals import stop_on_signals
 from hil.errors import ConfigError
@@ -141,15 +141,13 @@ def _run(args: argparse.Namespace) -> int:
     # A sweep runs the stubs on the virtual bus in simulated time: of the bench config only the
     # limits apply (its bus, clock and controller are a real bench's).
     limits = load_bench_config().file_limits
-    console = Console()
-    if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
-        console = Console(width=120)
+    console = cli_console()
     start = time.perf_counter()
     progress: list[StudyProgress] = []
 
     def on_start(total: int, done: list) -> None:
         bar = StudyProgress(total, done=len(done), failed=sum(not r.passed for r in done),
-                            console=Console(stderr=True), label="sweep")
+                            console=cli_console(stderr=True), label="sweep")
         progress.append(bar.__enter__())
 
     def on_result(result) -> None:
@@ -184,7 +182,7 @@ def _run(args: argparse.Namespace) -> int:
         console.print(f"written: {args.json}")
     if not sweep["complete"]:
         kept = f"; kept in {args.table} (rerun with --resume)" if args.table else ""
-        Console(stderr=True).print(
+        cli_console(stderr=True).print(
             f"hil sweep: interrupted: {sweep['cases_finished']} of {sweep['cases_total']} "
             f"cases finished{kept}", highlight=False)
         return 128 + received[0] if received else EXIT_ABORTED

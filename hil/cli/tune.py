@@ -13,11 +13,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
 from rich.table import Table
 
 from hil.benchconfig import load_bench_config
 from hil.cli import EXIT_ABORTED
+from hil.cli import console as cli_console
 from hil.cli.argtypes import (
     MAX_DEADBAND_LBF,
     MIN_DEADBAND_LBF,
@@ -253,9 +253,7 @@ def _run(args: argparse.Namespace) -> int:
     settings = Settings(pass_rate=args.pass_rate, confidence=args.confidence,
                         max_cases_per_deadband=args.cases, budget=args.budget,
                         batch=args.batch, method=args.method)
-    console = Console(highlight=False)
-    if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
-        console = Console(width=120, highlight=False)
+    console = cli_console(highlight=False)
     runner = StudyCases(args.controller, scenario=args.scenario, root_seed=args.seed,
                         workers=args.workers, duration_s=args.duration,
                         uncertainty=uncertainty, dask=args.dask,
@@ -326,7 +324,7 @@ def _run(args: argparse.Namespace) -> int:
     if result.interrupted:
         by = signal.Signals(received[0]).name if received else "Ctrl-C"
         kept = f"; kept in {args.json}" if args.json else ""
-        Console(stderr=True).print(
+        cli_console(stderr=True).print(
             f"hil tune: interrupted by {by}: {result.cases_used} cases finished, workers "
             f"stopped{kept}", highlight=False)
         return 128 + received[0] if received else EXIT_ABORTED
