@@ -42,7 +42,7 @@ th, td { border-bottom: 1px solid #ddd; padding: 0.25em 0.6em; text-align: left;
          vertical-align: top; }
 th { background: #f4f4f4; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 td.o-pass { color: #1a9850; font-weight: bold; } td.o-fail { color: #d73027; font-weight: bold; }
-td.o-info { color: #777; }
+td.o-info { color: #777; } td.o-undetermined { color: #b35806; font-weight: bold; }
 .meta td:first-child { color: #555; } img { max-width: 100%; height: auto; border: 1px solid #eee; }
 code, pre { font-family: ui-monospace, "SFMono-Regular", Menlo, Consolas, monospace;
             background: #f6f6f6; padding: 0.1em 0.3em; }
@@ -245,7 +245,7 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
         agrees = {True: " ✓", False: " ✗", None: ""}[r.get("agrees_with_paper")]
         rows.append(
             f"<tr><td>{_e(r['controller'].upper())}</td><td>±{r['deadband_lbf']:g} lbf</td>"
-            f"<td class=\"o-{'pass' if r['holds'] else 'fail'}\">{_e(holds)}</td>"
+            f"<td class=\"o-{_ROW_CLASS[r['holds']]}\">{_e(holds)}</td>"
             f"<td>{_e(paper + agrees)}</td>"
             f"<td class=\"num\">{r['limit_cycling_runs']}/{r['runs']}</td>"
             f"<td class=\"num\">{r['median_openings']:.0f}</td>"
@@ -273,10 +273,21 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
                     "<th>seed</th><th>verdict</th><th>failed checks</th></tr>" + "".join(
                         f"<tr><td>{_e(c['controller'].upper())}</td>"
                         f"<td>±{c['deadband_lbf']:g}</td><td>{c['seed']}</td>"
-                        f"<td class=\"o-{'pass' if c['verdict'] == 'pass' else 'fail'}\">"
+                        f"<td class=\"o-{_case_class(c['verdict'])}\">"
                         f"{_e(c['verdict'])}</td><td>{_e(', '.join(c.get('failed', [])))}</td>"
                         "</tr>" for c in cases) + "</table>")
     return _page(title, body)
+
+
+#: A sweep row's cell class by its ``holds``: an undetermined row (None: a case the bench could
+#: not judge) is not a failure and is not drawn as one.
+_ROW_CLASS = {True: "pass", False: "fail", None: "undetermined"}
+
+
+def _case_class(verdict: str) -> str:
+    """A case's cell class: pass, fail, or undetermined (inconclusive, aborted, incomplete,
+    error: the bench could not judge the controller)."""
+    return verdict if verdict in ("pass", "fail") else "undetermined"
 
 
 def _parameters(case: dict[str, Any]) -> str:

@@ -239,9 +239,28 @@ SWEEP_PANELS = (
 )
 
 
+#: How a sweep row's bar is drawn by what the bench found: ``holds`` True (passed), False
+#: (failed) or None (undetermined: a case in error, inconclusive, aborted or incomplete, so the
+#: bench could not judge the row; never drawn as a failure).
+ROW_STYLES = {
+    True: {"hatch": None, "alpha": 0.85, "mark": None},
+    False: {"hatch": "//", "alpha": 0.85, "mark": None},
+    None: {"hatch": "..", "alpha": 0.3, "mark": "?"},
+}
+#: A row's state by its ``holds``, as the bar's ``gid`` carries it (``ma:2.5:undetermined``).
+ROW_STATES = {True: "holds", False: "fails", None: "undetermined"}
+
+
 def sweep_plot(sweep: dict[str, Any], *, title: str = "") -> bytes:
     """The paper's comparison: per deadband, each controller's medians as bars and every seed
-    as a dot; hatched bars failed on the bench, ✓/✗ says whether that matches the paper."""
+    as a dot; hatched bars failed on the bench, faded dotted ones marked ? could not be judged
+    there, ✓/✗ says whether the bench's verdict matches the paper."""
+    return png(sweep_figure(sweep, title=title))
+
+
+def sweep_figure(sweep: dict[str, Any], *, title: str = "") -> Any:
+    """:func:`sweep_plot`'s figure (a matplotlib Figure); each bar's ``gid`` is
+    ``controller:deadband:state`` with the state from :data:`ROW_STATES`."""
     if not have_matplotlib():
         raise PlotUnavailableError("plots need matplotlib: pip install 'vbs-hil[plot]'")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -267,10 +286,12 @@ def sweep_plot(sweep: dict[str, Any], *, title: str = "") -> bytes:
                     continue
                 value = row.get(median_key)
                 value = np.nan if value is None else float(value)
+                style = ROW_STYLES[row["holds"]]
                 ax.bar(x[j] + offset, value, width * 0.9,
-                       color=colours.get(controller, f"C{i}"), alpha=0.85,
-                       hatch=None if row["holds"] else "//", edgecolor="white",
-                       label=controller.upper() if j == 0 else None)
+                       color=colours.get(controller, f"C{i}"), alpha=style["alpha"],
+                       hatch=style["hatch"], edgecolor="white",
+                       label=controller.upper() if j == 0 else None,
+                       gid=f"{controller}:{deadband:g}:{ROW_STATES[row['holds']]}")
                 seeds = [float(c[case_key]) for c in cases
                          if c["controller"] == controller
                          and float(c["deadband_lbf"]) == deadband
@@ -278,8 +299,12 @@ def sweep_plot(sweep: dict[str, Any], *, title: str = "") -> bytes:
                 ax.plot(np.full(len(seeds), x[j] + offset), seeds, "o", ms=3, color="black",
                         alpha=0.6)
                 agrees = row.get("agrees_with_paper")
-                if agrees is not None and np.isfinite(value):
-                    top = max([value, *seeds])
+                top = max([v for v in (value, *seeds) if np.isfinite(v)], default=0.0)
+                if style["mark"]:
+                    ax.annotate(style["mark"], (x[j] + offset, top), xytext=(0, 3),
+                                textcoords="offset points", ha="center", color="#777",
+                                fontsize=11)
+                elif agrees is not None and np.isfinite(value):
                     ax.annotate("✓" if agrees else "✗", (x[j] + offset, top),
                                 xytext=(0, 3), textcoords="offset points", ha="center",
                                 color="#1a9850" if agrees else "#d73027", fontsize=11)
@@ -293,8 +318,8 @@ def sweep_plot(sweep: dict[str, Any], *, title: str = "") -> bytes:
     axes[0].legend(fontsize=9)
     fig.suptitle(title or (f"{sweep.get('scenario', 'sweep')}: medians of {sweep.get('seeds')} "
                            "seed(s) (dots: each seed; hatched: fails on the bench; "
-                           "✓/✗: agrees with the paper)"), fontsize=11)
-    return png(fig)
+                           "faded, ?: undetermined; ✓/✗: agrees with the paper)"), fontsize=11)
+    return fig
 
 
 def png_size(data: bytes) -> tuple[int, int]:
