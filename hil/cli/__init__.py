@@ -61,7 +61,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     import importlib
 
     parser = _Parser(prog="hil", description=__doc__)
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     names = _subcommand_modules()
     for name in [only] if only in names else names:
@@ -73,6 +73,20 @@ def _named_subcommand(argv: Sequence[str]) -> str | None:
     """The subcommand ``argv`` names first, if its first word is one (else None: all of them
     are registered, so that help and a mistyped name read as always)."""
     return argv[0] if argv and argv[0] in _subcommand_modules() else None
+class _VersionAction(argparse.Action):
+    """``--version``, looked up only when asked for: reading the installed package's metadata
+    is a cost every other command line would pay at start-up."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 default: Any = argparse.SUPPRESS,
+                 help: str = "show program's version number and exit"):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"{parser.prog} {_version()}")
+        parser.exit()
+
+
 def _version() -> str:
     """The installed vbs-hil's version (the source tree's, if it is not installed)."""
     from importlib import metadata

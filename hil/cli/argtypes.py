@@ -104,3 +104,30 @@ def bus_log_name(text: str) -> str:
         return check_bus_log_name(text)
     except ConfigError as error:
         raise argparse.ArgumentTypeError(error.message) from None
+
+
+def parse_limit(text: str) -> tuple[str, float]:
+    """argparse type: ``NAME=BOUND``."""
+    name, eq, bound = text.partition("=")
+    try:
+        if not eq:
+            raise ValueError
+        return name.strip(), float(bound)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=BOUND like valves.max_opens_per_min=20, got {text!r}") from None
+
+
+def limits_from(pairs: list[tuple[str, float]] | None) -> dict[str, float]:
+    """``--limit`` options as a dict, checked against the known checks."""
+    from hil.checks import resolve_limits
+
+    limits = dict(pairs or [])
+    resolve_limits(limits)  # refuses names that are no check
+    return limits
+
+
+def add_limit_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--limit", type=parse_limit, action="append", metavar="NAME=BOUND",
+                        help="judge a check by another bound, e.g. valves.max_opens_per_min=20 "
+                        "(repeatable)")

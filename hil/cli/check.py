@@ -28,39 +28,15 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from hil.checks import Measurement, Outcome, Verdict, resolve_limits
+from hil.checks import Measurement, Outcome, Verdict
 from hil.checks.measurement import format_figure
 from hil.cli import console as cli_console
 from hil.cli import exit_code
+from hil.cli.argtypes import add_limit_argument, limits_from
 from hil.errors import ConfigError
 from hil.files import writable_file
 from hil.recorded import load, not_judged
 from hil.runner.recorder import INCOMPLETE, TRACE_NAME
-
-
-def parse_limit(text: str) -> tuple[str, float]:
-    """argparse type: ``NAME=BOUND``."""
-    name, eq, bound = text.partition("=")
-    try:
-        if not eq:
-            raise ValueError
-        return name.strip(), float(bound)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected NAME=BOUND like valves.max_opens_per_min=20, got {text!r}") from None
-
-
-def limits_from(pairs: list[tuple[str, float]] | None) -> dict[str, float]:
-    """``--limit`` options as a dict, checked against the known checks."""
-    limits = dict(pairs or [])
-    resolve_limits(limits)  # refuses names that are no check
-    return limits
-
-
-def add_limit_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--limit", type=parse_limit, action="append", metavar="NAME=BOUND",
-                        help="judge a check by another bound, e.g. valves.max_opens_per_min=20 "
-                        "(repeatable)")
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:

@@ -65,7 +65,7 @@ def apply_args(bench: BenchConfig, args: argparse.Namespace) -> None:
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    from hil.cli.check import add_limit_argument
+    from hil.cli.argtypes import add_limit_argument
 
     parser = subparsers.add_parser(
         "config", help="the bench settings in effect here and where each came from",
@@ -79,7 +79,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from hil.cli.check import limits_from
+    from hil.cli.argtypes import limits_from
 
     limits_from(args.limit)  # a --limit that names no check: refused as hil run would
     bench = bench_from_args(args)  # a malformed --bus: refused naming it

@@ -29,8 +29,15 @@ from hil.checks import Outcome
 from hil.checks.measurement import format_figure
 from hil.cli import console as cli_console
 from hil.cli import exit_code
-from hil.cli.argtypes import bus_log_name, deadband_lbf, duration_s, latency_ms, seed
-from hil.cli.check import add_limit_argument, limits_from
+from hil.cli.argtypes import (
+    add_limit_argument,
+    bus_log_name,
+    deadband_lbf,
+    duration_s,
+    latency_ms,
+    limits_from,
+    seed,
+)
 from hil.cli.config import add_bench_arguments, apply_args, bench_from_args
 from hil.cli.signals import stop_on_signals
 from hil.errors import ConfigError

@@ -30,8 +30,8 @@ from hil.bus.open import opened_label
 from hil.checks import Verdict, verdict
 from hil.cli import console as cli_console
 from hil.cli import exit_code
-from hil.cli.argtypes import duration_s
-from hil.cli.check import add_limit_argument, limits_from, print_checks
+from hil.cli.argtypes import add_limit_argument, duration_s, limits_from
+from hil.cli.check import print_checks
 from hil.cli.config import bench_from_args
 from hil.errors import ConfigError
 from hil.files import check_bus_log_name
