@@ -47,6 +47,7 @@ from firmware_stub.controllers import (
     valve_command,
 )
 from hil.bus.health import ErrorStreak
+from hil.bus.lockstep import answer_frame, run_timers
 from hil.errors import BusError
 from hil.protocol import (
     HEARTBEAT_S,
@@ -478,8 +479,7 @@ class ControllerNode:
         streak = ErrorStreak(after_errors=_BACKOFF_AFTER_ERRORS)  # when to rest between tries
         while not stop.is_set():
             with lock:
-                due = logic.on_tick(clock())
-                deadline = logic.next_deadline()
+                due, deadline = run_timers(logic, clock())
             for out in due:
                 self._send(out)
             timeout = min(max(deadline - clock(), 0.0), self._poll_s)
@@ -508,14 +508,8 @@ class ControllerNode:
             streak.ok()
             if msg is None:
                 continue
-            try:
-                with lock:
-                    replies = logic.on_message(msg, clock())
-            except Exception:  # a bug, not bad input (bad input is counted); keep serving
-                log.exception("internal error on frame %s", msg)
-                with lock:
-                    logic.count("internal_errors")
-                continue
+            with lock:
+                replies = answer_frame(logic, msg, clock())
             for out in replies:
                 self._send(out)
 

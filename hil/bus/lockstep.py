@@ -13,6 +13,8 @@ each turn over python-can's virtual bus costs two thread hand-offs and a deep co
 the turns are function calls, and every frame still goes through the codec as bytes.
 
 This module knows nothing of the stub: any object with those three methods can be the node.
+What one turn of a node is (:func:`run_timers`, :func:`answer_frame`) is defined here once, and
+the stub's thread loop takes the same turns, so the two links cannot drift apart.
 """
 
 from __future__ import annotations
@@ -40,6 +42,31 @@ class SteppedNode(Protocol):
 
     def next_deadline(self) -> float:
         """The clock time at which :meth:`on_tick` next has something to do."""
+
+
+def run_timers(node: SteppedNode, now: float) -> tuple[list[can.Message], float]:
+    """A node's timer turn: the frames its timers send at ``now`` (heartbeat, watchdog), and
+    when they next fall due. What it raises ends the node.
+
+    The one turn both links take: :class:`LockstepBus` and ``firmware_stub.node.ControllerNode``'s
+    thread loop, so that a lock-step run and a threaded one cannot drift apart.
+    """
+    return node.on_tick(now), node.next_deadline()
+
+
+def answer_frame(node: SteppedNode, msg: can.Message, now: float) -> list[can.Message]:
+    """A node's turn for one received frame: its answers, in order. An exception there is a bug
+    in the node, not bad input (the node counts bad input itself): it is logged under the
+    node's module, counted in the node's ``internal_errors`` (if it counts), and the node serves
+    on. The one frame turn of both links, as :func:`run_timers` is their timer turn."""
+    try:
+        return node.on_message(msg, now)
+    except Exception:
+        logging.getLogger(type(node).__module__).exception("internal error on frame %s", msg)
+        count = getattr(node, "count", None)
+        if count is not None:
+            count("internal_errors")
+        return []
 
 
 #: Timers are run this much before the node's own deadline, so that a float rounding in
@@ -125,14 +152,7 @@ class LockstepBus(can.BusABC):
             error_state_indicator=msg.error_state_indicator,
             check=False,
         )
-        try:
-            out = node.on_message(copy, now)
-        except Exception:  # a bug, not bad input (bad input is counted): the node serves on
-            log.exception("internal error on frame %s", copy)
-            count = getattr(node, "count", None)
-            if count is not None:
-                count("internal_errors")
-            return
+        out = answer_frame(node, copy, now)
         if out:
             self._pending.extend(out)
         self._due = node.next_deadline() - _EARLY_S
@@ -171,9 +191,8 @@ class LockstepBus(can.BusABC):
         return msg
 
     def _tick(self, now: float) -> None:
-        node = self._node
         try:
-            out = node.on_tick(now)
+            out, due = run_timers(self._node, now)
         except Exception as error:
             # On a thread an exception in the timers ends the node; so it does here.
             log.exception("firmware stub timers failed")
@@ -183,7 +202,7 @@ class LockstepBus(can.BusABC):
             return
         if out:
             self._pending.extend(out)
-        self._due = node.next_deadline() - _EARLY_S
+        self._due = due - _EARLY_S
 
     def _wait(self, timeout: float | None) -> can.Message | None:
         """Nothing queued: let the wall clock pass, as a node's thread would, until a timer of
