@@ -18,15 +18,13 @@ from firmware_stub.controllers import make_estimator
 from firmware_stub.node import ControllerLogic
 from hil.bus import hears_own_frames
 from hil.bus.lockstep import LockstepBus
-from hil.checks import Outcome
 from hil.errors import ConfigError
 from hil.protocol import ControllerStatus, LoadCell, Setpoint, SetpointMode, ValveCmd, load_codec
 from hil.protocol.frames import ValveMode
-from hil.runner.run import RunOptions, run_bench
+from hil.runner.run import RunOptions, run_bench, stalled
+from hil.study.engine import WALL_CLOCK_CHECKS
 
 CODEC = load_codec()
-#: The checks that are wall-clock figures (the reply latency) and so differ between any two runs.
-WALL_CLOCK_CHECKS = {"timing.response_latency_p99_ms", "timing.loadcell_gap_max_s"}
 
 CASES = [
     pytest.param("paper-step", "kf", 1.25, 0, None, id="paper-kf-1.25-s0"),
@@ -73,9 +71,10 @@ ATTEMPTS = 3
 
 
 def _stalled(result) -> bool:
-    """The host stalled the run: the stub's watchdog closed, or a LoadCell gap failed."""
-    gap = result.check("timing.loadcell_gap_max_s")
-    return result.loop.watchdog_closes > 0 or gap.outcome is Outcome.FAIL
+    """The host stalled the run (:func:`hil.runner.run.stalled`: a LoadCell gap over its
+    limit), or it starved the stub's thread: the stub's watchdog closed with no such gap, which
+    its own wall clock saw and the bench's did not."""
+    return stalled(result) or result.loop.watchdog_closes > 0
 
 
 def _differences(tmp_path, scenario, controller, deadband, seed, duration):

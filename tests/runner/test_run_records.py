@@ -21,6 +21,7 @@ from pathlib import Path
 
 import can
 import pytest
+from helpers.procs import alive, children
 
 from hil.checks import Verdict
 from hil.cli import main
@@ -66,27 +67,6 @@ def wait_for_samples(out: Path, process: subprocess.Popen, until_s: float) -> No
             return
         time.sleep(0.05)
     raise AssertionError(f"the run never reached {until_s} s")
-
-
-def children_of(pid: int) -> list[int]:
-    kids = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                kids.append(int(entry))
-    return kids
-
-
-def alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 # -- run folders and verdicts -----------------------------------------------------------------
@@ -233,7 +213,7 @@ def _stub_dies_with_bench(out: Path, spec: str, prefix: tuple[str, ...] = ()) ->
     stubs: list[int] = []
     try:
         wait_for_samples(out, process, 1.0)
-        stubs += [pid for pid in children_of(process.pid)
+        stubs += [pid for pid in children(process.pid)
                   if b"firmware_stub" in Path(f"/proc/{pid}/cmdline").read_bytes()]
         assert len(stubs) == 1
         process.kill()

@@ -3,30 +3,14 @@ batches that finished are printed and written to --json, and it exits 143 with a
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
-
-def _children(pid: int) -> set[int]:
-    out: set[int] = set()
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        with contextlib.suppress(OSError):
-            out |= {int(c) for c in (task / "children").read_text().split()}
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
+from helpers.procs import alive, children
 
 
 def test_sigterm_stops_tune_and_its_workers_and_keeps_what_finished(tmp_path):
@@ -39,7 +23,7 @@ def test_sigterm_stops_tune_and_its_workers_and_keeps_what_finished(tmp_path):
         for line in proc.stdout:  # the header, then a line per batch
             if "passed" in line:
                 break
-        workers = _children(proc.pid)
+        workers = children(proc.pid)
         proc.send_signal(signal.SIGTERM)
         sent = time.monotonic()
         stdout, stderr = proc.communicate(timeout=60)
@@ -53,9 +37,9 @@ def test_sigterm_stops_tune_and_its_workers_and_keeps_what_finished(tmp_path):
     assert summary["interrupted"] is True and summary["cases_used"] >= 10
     assert workers  # the pool was up: its processes must not outlive the command
     deadline = time.monotonic() + 10
-    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
-    left = [w for w in workers if _alive(w)]
+    left = [w for w in workers if alive(w)]
     for w in left:
         os.kill(w, signal.SIGKILL)
     assert not left, "worker processes outlived hil tune"
