@@ -4,14 +4,13 @@
 
 1. Simulated time: the paper's 315 s run through the in-process virtual bus (KF stub on a thread,
    ``--link thread``, files written), best and median of several runs, as a multiple of real
-   time (target ≥ 1000×). The lock-step link, a fast run's default, is ``bench_fast.py``'s.
-2. The whole 8-case sweep (MA and KF × 7, 5, 2.5, 1.25 lbf, one seed) across both cores
-   (target ≤ 3 s of wall time).
-3. Real time at 100 Hz and 1 kHz load-cell rates: the bench's own LoadCell schedule error
+   time (target ≥ 1000×). The lock-step link, a fast run's default, is ``bench_fast.py``'s, and
+   so is the 8-case sweep (it runs on that link).
+2. Real time at 100 Hz and 1 kHz load-cell rates: the bench's own LoadCell schedule error
    (send time against its absolute deadline) and, on the same bus in the same run, python-can's
    ``send_periodic`` at the same period; both streams' interval error is taken from the frames'
    bus timestamps at a third node, so the ratio compares like with like (target ≤ 50 µs p99).
-4. Reaction: from a ValveCmd received to the plant running with it (target p99 ≤ 200 µs).
+3. Reaction: from a ValveCmd received to the plant running with it (target p99 ≤ 200 µs).
 """
 
 from __future__ import annotations
@@ -34,7 +33,6 @@ sys.path.insert(0, str(HERE.parent))
 from machine import describe  # noqa: E402
 
 from hil.runner.run import RunOptions, run_bench  # noqa: E402
-from hil.runner.sweep import run_sweep  # noqa: E402
 
 
 def simulated(repeats: int, *, files: bool = True, one_core: bool = True) -> None:
@@ -62,16 +60,6 @@ def simulated(repeats: int, *, files: bool = True, one_core: bool = True) -> Non
     what = ("files written" if files else "no files") + ("" if one_core else ", threads free")
     print(f"| paper-step 315 s, KF ±1.25, virtual bus, {what} | median {median:.3f} s "
           f"({315 / median:,.0f}×) | best {best:.3f} s ({315 / best:,.0f}×) |")
-
-
-def sweep(repeats: int) -> None:
-    walls = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run_sweep(["ma", "kf"], [7.0, 5.0, 2.5, 1.25], 1)
-        walls.append(time.perf_counter() - start)
-    print(f"| sweep, 8 cases × 315 s, 2 workers | median {statistics.median(walls):.2f} s | "
-          f"best {min(walls):.2f} s |")
 
 
 def _profile_at(rate_hz: float, folder: Path) -> Path:
@@ -138,7 +126,6 @@ def main() -> None:
     simulated(3 if args.quick else 7)
     simulated(3 if args.quick else 7, files=False)
     simulated(3 if args.quick else 7, files=False, one_core=False)
-    sweep(1 if args.quick else 3)
     print("\n| real time | bench's own | bench stream | send_periodic | ratio | reaction | "
           "missed | scheduling |\n|---|---|---|---|---|---|---|---|")
     for rate in (100.0, 1000.0):
