@@ -73,6 +73,8 @@ def _named_subcommand(argv: Sequence[str]) -> str | None:
     """The subcommand ``argv`` names first, if its first word is one (else None: all of them
     are registered, so that help and a mistyped name read as always)."""
     return argv[0] if argv and argv[0] in _subcommand_modules() else None
+
+
 class _VersionAction(argparse.Action):
     """``--version``, looked up only when asked for: reading the installed package's metadata
     is a cost every other command line would pay at start-up."""
