@@ -17,7 +17,9 @@ UNDETERMINED = ("inconclusive", "aborted", "incomplete", "error")
 @pytest.fixture(scope="module")
 def judged():
     """One real case's result: the other cases are this one with another verdict."""
-    return execute_case(StudyCase("paper", "kf", 5.0, 1, duration_s=30))
+    result = execute_case(StudyCase("paper-step", "kf", 5.0, 1, duration_s=30))
+    assert result.verdict == "pass" and result.values, result.error
+    return result
 
 
 def _sweep(judged, verdict: str) -> dict:
@@ -32,7 +34,7 @@ def _sweep(judged, verdict: str) -> dict:
     results = [like("kf", 5.0, 1, "pass"), like("kf", 2.5, 1, "fail", ("stability.x",)),
                like("ma", 5.0, 1, "pass"), like("ma", 5.0, 2, verdict)]
     sweep = summarise(results, ["kf", "ma"], [5.0, 2.5])
-    sweep.update(scenario="paper", seeds=2)
+    sweep.update(scenario="paper-step", seeds=2)
     return sweep
 
 
