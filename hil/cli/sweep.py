@@ -2,9 +2,10 @@
 Monte-Carlo studies of it under uncertainty (``--study FILE``), on local processes or Dask.
 
 Exit codes: 0 done (and, on the nominal plant, the paper's table agrees), 1 a row disagrees with
-the paper, 2 a case ended in error or inconclusive (its row is undetermined), 3 usage or setup
-error, 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP
-(what finished is kept: ``--table``, ``--json``).
+the paper (a row with a failed case fails, whatever its other cases), 2 no row disagrees but one
+is undetermined (no case failed, one ended in error or inconclusive), 3 usage or setup error,
+130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP (what finished is kept: ``--table``,
+``--json``).
 """
 
 from __future__ import annotations
@@ -86,6 +87,8 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
 
 def render_table(sweep: dict[str, Any], wall_s: float) -> Table:
     """The paper's comparison as a rich table: one row per controller and deadband."""
+    from hil.runner.sweep import row_outcome
+
     table = Table(
         "controller", "band lbf", "verdict", "cycling", "opens", "max/min", "overshoot lbf",
         "RMS lbf", "gas/ideal", "paper",
@@ -94,11 +97,8 @@ def render_table(sweep: dict[str, Any], wall_s: float) -> Table:
            f" [red]INTERRUPTED: {sweep['cases_finished']} of {sweep['cases_total']} cases[/]"),
         caption="medians across draws, judged on the true plant force", pad_edge=False)
     for row in sweep["rows"]:
-        unjudged = row["errors"] + row["inconclusive"]
-        verdict = (f"[green]holds {row['passed']}/{row['runs']}[/]" if row["holds"]
-                   else f"[red]fails {row['runs'] - row['passed']}/{row['runs']}[/]"
-                   if row["holds"] is False
-                   else f"[yellow]undetermined: {unjudged}/{row['runs']} not judged[/]")
+        colour = {True: "green", False: "red", None: "yellow"}[row["holds"]]
+        verdict = f"[{colour}]{row_outcome(row)}[/]"
         paper = {True: "holds", False: "fails", None: "-"}[row["paper_holds"]]
         agrees = {True: " [green]✓[/]", False: " [red]✗[/]", None: ""}[row["agrees_with_paper"]]
         table.add_row(
@@ -190,11 +190,16 @@ def _run(args: argparse.Namespace) -> int:
         from hil.report import write_sweep_report
 
         console.print(f"report: {write_sweep_report(sweep, args.html)}")
-    disagree = [r for r in sweep["rows"] if r["agrees_with_paper"] is False]
-    if disagree:
+    return exit_code(sweep["rows"])
+
+
+def exit_code(rows: list[dict[str, Any]]) -> int:
+    """A finished sweep's exit code from its rows: 1 if one disagrees with the paper, else 2 if
+    one is undetermined, else 0."""
+    if any(r["agrees_with_paper"] is False for r in rows):
         return 1
     # A case in error or inconclusive judged nothing: the study is not done, whatever agrees.
-    return 2 if any(r["holds"] is None for r in sweep["rows"]) else 0
+    return 2 if any(r["holds"] is None for r in rows) else 0
 
 
 def _resolve(args: argparse.Namespace) -> None:

@@ -228,6 +228,8 @@ def judge_and_write_run_report(
 
 def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
     """The HTML page of a sweep: the paper's table and its figure."""
+    from hil.runner.sweep import row_outcome
+
     title = f"vbs-hil sweep: {sweep.get('scenario', '')}"
     body = [f"<h1>{_e(title)}</h1>",
             f"<p>{_e(sweep.get('seeds'))} seed(s) per row, medians across seeds, judged on the "
@@ -238,9 +240,7 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
             "<th>overshoot</th><th>RMS error</th><th>air / ideal</th></tr>")
     rows = []
     for r in sweep.get("rows", []):
-        holds = f"holds {r['passed']}/{r['runs']}" if r["holds"] else (
-            f"fails {r['runs'] - r['passed']}/{r['runs']}" if r["holds"] is False
-            else f"undetermined ({r['runs'] - r['passed']}/{r['runs']} not pass or fail)")
+        holds = row_outcome(r)
         paper = {True: "holds", False: "fails", None: "-"}[r.get("paper_holds")]
         agrees = {True: " ✓", False: " ✗", None: ""}[r.get("agrees_with_paper")]
         rows.append(
@@ -279,9 +279,11 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
     return _page(title, body)
 
 
-#: A sweep row's cell class by its ``holds``: an undetermined row (None: a case the bench could
-#: not judge) is not a failure and is not drawn as one.
+#: A sweep row's cell class by its ``holds``: a row with a failed case fails (False); an
+#: undetermined row (None: no failure, but a case the bench could not judge) is not a failure
+#: and is not drawn as one.
 _ROW_CLASS = {True: "pass", False: "fail", None: "undetermined"}
+
 
 
 def _case_class(verdict: str) -> str:

@@ -239,9 +239,10 @@ SWEEP_PANELS = (
 )
 
 
-#: How a sweep row's bar is drawn by what the bench found: ``holds`` True (passed), False
-#: (failed) or None (undetermined: a case in error, inconclusive, aborted or incomplete, so the
-#: bench could not judge the row; never drawn as a failure).
+#: How a sweep row's bar is drawn by what the bench found: ``holds`` True (every case passed),
+#: False (a case failed, whatever the others) or None (undetermined: no case failed but one is in
+#: error, inconclusive, aborted or incomplete, so the bench could not judge the row; never drawn
+#: as a failure).
 ROW_STYLES = {
     True: {"hatch": None, "alpha": 0.85, "mark": None},
     False: {"hatch": "//", "alpha": 0.85, "mark": None},

@@ -25,7 +25,8 @@ from hil.study.uncertainty import Uncertainty
 PAPER_HOLDS = {("ma", 7.0): True, ("ma", 5.0): True, ("ma", 2.5): False, ("ma", 1.25): False,
                ("kf", 7.0): True, ("kf", 5.0): True, ("kf", 2.5): True, ("kf", 1.25): True}
 
-__all__ = ["KEY_CHECKS", "PAPER_HOLDS", "run_sweep", "study_identity", "summarise"]
+__all__ = ["KEY_CHECKS", "PAPER_HOLDS", "row_outcome", "run_sweep", "study_identity",
+           "summarise"]
 
 
 def study_identity(scenario: str, duration_s: float | None, root_seed: int,
@@ -157,16 +158,19 @@ def summarise(results: Sequence[CaseResult], controllers: Sequence[str],
             failed = sum(r["verdict"] == "fail" for r in mine)
             cycling = sum((r["stability.limit_cycle_segments"] or 0) > 0 for r in mine)
             paper = PAPER_HOLDS.get((controller, float(deadband))) if nominal else None
-            # Holds or fails only on judged cases: a case in error or inconclusive says
-            # nothing of the controller, so a row with one is undetermined (None), never a
-            # "fails" that agrees with the paper.
-            holds = (passed == len(mine)) if passed + failed == len(mine) else None
+            errors = sum(r["verdict"] == "error" for r in mine)
+            # One failed case fails the row, whatever the others: a failure is evidence
+            # against the controller that no unjudged case can take back. A row holds only
+            # if every case passed; with no failure and a case in error, inconclusive,
+            # aborted or incomplete it is undetermined (None), never a "holds" nor a "fails"
+            # that agrees with the paper.
+            holds = False if failed else (True if passed == len(mine) else None)
             rows.append({
                 "controller": controller, "deadband_lbf": deadband, "runs": len(mine),
-                "passed": passed, "pass_rate": passed / len(mine),
-                "errors": sum(r["verdict"] == "error" for r in mine),
-                "inconclusive": len(mine) - passed - failed
-                - sum(r["verdict"] == "error" for r in mine),
+                "passed": passed, "failed": failed, "pass_rate": passed / len(mine),
+                "errors": errors,
+                # Every other case the bench could not judge: inconclusive, aborted, incomplete.
+                "inconclusive": len(mine) - passed - failed - errors,
                 "limit_cycling_runs": cycling, "holds": holds, "paper_holds": paper,
                 "agrees_with_paper": None if paper is None or holds is None
                 else paper == holds,
@@ -174,6 +178,19 @@ def summarise(results: Sequence[CaseResult], controllers: Sequence[str],
                    for k in ("openings", *KEY_CHECKS)},
             })
     return {"cases": rows_out, "rows": rows}
+
+
+def row_outcome(row: dict[str, Any]) -> str:
+    """A sweep row's outcome in words: ``holds 3/3``, ``fails 1/3, 1 not judged``,
+    ``undetermined: 1/3 not judged``. Not judged: error, inconclusive, aborted, incomplete."""
+    runs = row["runs"]
+    unjudged = row["errors"] + row["inconclusive"]
+    if row["holds"]:
+        return f"holds {row['passed']}/{runs}"
+    if row["holds"] is False:
+        failed = row.get("failed", runs - row["passed"] - unjudged)
+        return f"fails {failed}/{runs}" + (f", {unjudged} not judged" if unjudged else "")
+    return f"undetermined: {unjudged}/{runs} not judged"
 
 
 def _median(values: list[Any]) -> float:

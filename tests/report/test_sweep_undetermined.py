@@ -74,3 +74,60 @@ def test_the_figure_draws_an_undetermined_row_as_such(judged):
     assert ROW_STYLES[None]["hatch"] != ROW_STYLES[False]["hatch"]
     marks = [t.get_text() for ax in fig.axes for t in ax.texts]
     assert marks.count("?") == 4
+
+
+def _fail_beside_unjudged(judged, verdict: str = "inconclusive") -> dict:
+    """A sweep whose ma ±5 row has a failed case beside one of ``verdict`` and a pass."""
+    def like(seed, verdict, failed=()):
+        case = dataclasses.replace(judged.case, controller="ma", deadband_lbf=5.0, seed=seed)
+        return dataclasses.replace(judged, case=case, verdict=verdict, failed=failed,
+                                   error="it broke" if verdict == "error" else None)
+
+    results = [like(1, "pass"), like(2, "fail", ("stability.x",)), like(3, verdict)]
+    sweep = summarise(results, ["ma"], [5.0])
+    sweep.update(scenario="paper-step", seeds=3)
+    return sweep
+
+
+@pytest.mark.parametrize("verdict", UNDETERMINED)
+def test_a_failed_case_fails_its_row_whatever_the_others(judged, verdict):
+    [row] = _fail_beside_unjudged(judged, verdict)["rows"]
+    assert row["holds"] is False and row["failed"] == 1
+    # The paper holds ma ±5: a failure there is a disagreement, not an undetermined row.
+    assert row["paper_holds"] is True and row["agrees_with_paper"] is False
+    assert row["errors"] + row["inconclusive"] == 1
+
+
+def test_the_page_draws_a_failed_row_with_an_unjudged_case_as_failed(judged):
+    sweep = _fail_beside_unjudged(judged)
+    page = sweep_report_html(sweep, b"")
+    assert _row_cell_class(page, "MA", "5") == "fail"
+    assert "fails 1/3, 1 not judged" in page and "undetermined" not in page.split("<table>")[1]
+
+
+def test_the_figure_draws_a_failed_row_with_an_unjudged_case_hatched_without_a_mark(judged):
+    pytest.importorskip("matplotlib")
+    fig = sweep_figure(_fail_beside_unjudged(judged))
+    gids = {p.get_gid() for ax in fig.axes for p in ax.patches}
+    assert gids == {"ma:5:fails"}
+    hatches = {p.get_hatch() for ax in fig.axes for p in ax.patches}
+    assert hatches == {ROW_STYLES[False]["hatch"]}
+    marks = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert "?" not in marks and marks.count("✗") == 4
+
+
+def test_the_terminal_table_and_exit_code_count_the_failure(judged):
+    from rich.console import Console
+
+    from hil.cli.sweep import exit_code, render_table
+
+    sweep = _fail_beside_unjudged(judged)
+    console = Console(width=200, record=True, color_system=None)
+    console.print(render_table(sweep, 1.0))
+    text = console.export_text()
+    assert "fails 1/3, 1 not judged" in text and "undetermined" not in text
+    assert exit_code(sweep["rows"]) == 1
+    # Beside an undetermined row, the failure still decides: 1, not 2.
+    other = _sweep(judged, "inconclusive")["rows"]
+    assert exit_code(other[2:]) == 2
+    assert exit_code(sweep["rows"] + other[2:]) == 1
