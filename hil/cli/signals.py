@@ -24,8 +24,11 @@ def stop_on_signals(stop: threading.Event | None = None) -> Iterator[list[int]]:
     With ``stop`` (``hil run``), a signal sets it: the loop ends at its next sample, as after
     ``q``, and closes its files. Without (``hil sweep``, ``hil tune``), the first signal raises
     KeyboardInterrupt in the main thread, once: a study's Ctrl-C path (queued cases cancelled,
-    running ones stopped, what finished kept); later ones are only recorded. Outside the main
-    thread Python cannot take signals: nothing is installed and the list stays empty.
+    running ones stopped, what finished kept); later ones are only recorded. Those two nest
+    that inside one with an Event nobody waits on (a signal only recorded), so that from the
+    study's end, with no gap, a signal cannot cut the printing and writing of what it found;
+    they exit with its code afterwards. Outside the main thread Python cannot take signals:
+    nothing is installed and the list stays empty.
     """
     received: list[int] = []
 

@@ -11,8 +11,9 @@ is undetermined (no case failed, one ended in error or inconclusive), 3 usage or
 from __future__ import annotations
 
 import argparse
-import json
 import math
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -154,22 +155,45 @@ def _run(args: argparse.Namespace) -> int:
         progress[0].update(result)
 
     backend = open_backend(args.dask, args.workers) if args.dask or args.workers else None
-    # SIGTERM and SIGHUP stop a study as Ctrl-C does: what finished is kept and written.
-    try:
-        with stop_on_signals() as received:
-            sweep = run_sweep(args.controller, args.deadband, args.seeds,
-                              scenario=args.scenario, duration_s=args.duration,
-                              workers=args.workers, root_seed=args.root_seed,
-                              uncertainty=args.uncertainty, backend=backend,
-                              table=str(args.table) if args.table else None,
-                              resume=args.resume, on_start=on_start, on_result=on_result,
-                              limits=limits or None)
-    finally:
-        if progress:
-            progress[0].__exit__(None, None, None)
-        if backend is not None:
-            backend.close()
-    wall = time.perf_counter() - start
+    # SIGTERM and SIGHUP stop a study as Ctrl-C does: what finished is kept and written. Around
+    # it, and so from the study's end with no gap, a signal is only recorded: the workers are
+    # stopped, the table, --json and --html written whole, then the command exits with the
+    # signal's code (raised there, it would kill the command between the writes).
+    with stop_on_signals(threading.Event()) as late:
+        try:
+            with stop_on_signals() as received:
+                sweep = run_sweep(args.controller, args.deadband, args.seeds,
+                                  scenario=args.scenario, duration_s=args.duration,
+                                  workers=args.workers, root_seed=args.root_seed,
+                                  uncertainty=args.uncertainty, backend=backend,
+                                  table=str(args.table) if args.table else None,
+                                  resume=args.resume, on_start=on_start, on_result=on_result,
+                                  limits=limits or None)
+        finally:
+            if progress:
+                progress[0].__exit__(None, None, None)
+            if backend is not None:
+                backend.close()
+        code = _write(args, sweep, time.perf_counter() - start, console)
+    received = received + late
+    if not sweep["complete"]:
+        kept = f"; kept in {args.table} (rerun with --resume)" if args.table else ""
+        cli_console(stderr=True).print(
+            f"hil sweep: interrupted: {sweep['cases_finished']} of {sweep['cases_total']} "
+            f"cases finished{kept}", highlight=False)
+        return 128 + received[0] if received else EXIT_ABORTED
+    if received:
+        cli_console(stderr=True).print(
+            f"hil sweep: stopped by {signal.Signals(received[0]).name} while writing what "
+            "finished (every case did; the files are whole)", highlight=False)
+        return 128 + received[0]
+    return code
+
+
+def _write(args: argparse.Namespace, sweep: dict[str, Any], wall: float, console) -> int:
+    """Print and write a sweep's results; its exit code were it complete."""
+    from hil.runner.recorder import write_json_atomically
+
     sweep["wall_s"] = wall
     if sweep["rows"]:
         console.print(render_table(sweep, wall))
@@ -178,14 +202,10 @@ def _run(args: argparse.Namespace) -> int:
         console.print(f"[red]could not run[/] {case['key']}: {case['error']}", highlight=False)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(_json_safe(sweep), indent=2, allow_nan=False) + "\n")
+        write_json_atomically(args.json, _json_safe(sweep))
         console.print(f"written: {args.json}")
     if not sweep["complete"]:
-        kept = f"; kept in {args.table} (rerun with --resume)" if args.table else ""
-        cli_console(stderr=True).print(
-            f"hil sweep: interrupted: {sweep['cases_finished']} of {sweep['cases_total']} "
-            f"cases finished{kept}", highlight=False)
-        return 128 + received[0] if received else EXIT_ABORTED
+        return EXIT_ABORTED
     if getattr(args, "html", None):
         from hil.report import write_sweep_report
 

@@ -306,5 +306,7 @@ def write_sweep_report(sweep: dict[str, Any], out: str | Path) -> Path:
     page = sweep_report_html(sweep, sweep_plot(sweep))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(page, encoding="utf-8")
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(out)  # whole or not at all, as the run's report
     return out
