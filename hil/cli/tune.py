@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -274,8 +275,12 @@ def _run(args: argparse.Namespace) -> int:
 
     # SIGTERM (a CI runner's stop) and SIGHUP stop the search as Ctrl-C does, as in hil sweep:
     # the running batch is dropped, the workers stop, what finished is printed and written.
-    with stop_on_signals() as received, runner:
-        result = search(runner, grid, settings, on_batch=progress)
+    # Around the search, and so from its end with no gap, a signal is only recorded: raised
+    # while the summary is printed or written, it would lose it; the command exits with the
+    # signal's code once the files are written.
+    with stop_on_signals(threading.Event()) as late, runner:
+        with stop_on_signals() as received:
+            result = search(runner, grid, settings, on_batch=progress)
         wall = time.perf_counter() - start
         paper = paper_smallest(args.controller) \
             if _is_paper_run(args, runner.uncertainty) else None
@@ -311,22 +316,28 @@ def _run(args: argparse.Namespace) -> int:
             # Whole or not at all: a signal while it is written leaves no half file.
             write_json_atomically(args.json, summary)
             console.print(f"written: {args.json}")
-        if args.html and result.interrupted:
+        if args.html and (result.interrupted or late):
             console.print(f"{args.html} not written: interrupted (the report runs cases again)")
         elif args.html:
             from hil.report.tune import write_tune_report
 
+            # The report runs cases again: a signal stops it as it stops the search.
             try:
-                console.print(f"report: {write_tune_report(summary, args.html, runner=runner)}")
+                with stop_on_signals() as reporting:
+                    console.print(
+                        f"report: {write_tune_report(summary, args.html, runner=runner)}")
             except KeyboardInterrupt:
                 console.print(f"{args.html} not written: interrupted")
                 result.interrupted = True
-    if result.interrupted:
+            received += reporting
+    received += late
+    if result.interrupted or received:
         by = signal.Signals(received[0]).name if received else "Ctrl-C"
         kept = f"; kept in {args.json}" if args.json else ""
-        cli_console(stderr=True).print(
-            f"hil tune: interrupted by {by}: {result.cases_used} cases finished, workers "
-            f"stopped{kept}", highlight=False)
+        what = (f"{result.cases_used} cases finished, workers stopped" if result.interrupted
+                else f"after the search had finished ({result.cases_used} cases)")
+        cli_console(stderr=True).print(f"hil tune: interrupted by {by}: {what}{kept}",
+                                       highlight=False)
         return 128 + received[0] if received else EXIT_ABORTED
     if answer is not None:
         return 0

@@ -50,3 +50,15 @@ def test_a_sigterm_while_a_sweep_prints_its_table_still_writes_the_json(tmp_path
     assert sweep["complete"] is True and sweep["cases_finished"] == 1
     assert not list(tmp_path.glob(".*.tmp"))
 
+
+@pytest.mark.slow
+def test_a_sigterm_while_tune_prints_its_answer_still_writes_the_json(tmp_path):
+    out = tmp_path / "tune.json"
+    done = _run(tmp_path, "hil.cli.tune", "render_curve",
+                ["tune", "--controller", "kf", "--deadbands", "5", "--cases", "2",
+                 "--batch", "2", "--duration", "10", "--workers", "1", "--json", str(out)])
+    assert done.returncode == 143, (done.returncode, done.stderr)
+    assert "Traceback" not in done.stderr and "SIGTERM" in done.stderr
+    summary = json.loads(out.read_text())
+    assert summary["cases_used"] == 2 and summary["interrupted"] is False
+    assert "smallest stable deadband" in done.stdout
