@@ -13,8 +13,14 @@ each turn over python-can's virtual bus costs two thread hand-offs and a deep co
 the turns are function calls, and every frame still goes through the codec as bytes.
 
 This module knows nothing of the stub: any object with those three methods can be the node.
-What one turn of a node is (:func:`run_timers`, :func:`answer_frame`) is defined here once, and
-the stub's thread loop takes the same turns, so the two links cannot drift apart.
+What a node does in a turn is defined here once and called by both links (this bus and the stub's
+thread loop): :func:`run_timers` (the frames its timers send, and when they next fall due) and
+:func:`answer_frame` (its answers to one frame; an exception there logged, counted, served on).
+*When* a timer turn is taken is still each link's own: the thread loop takes one before every
+receive and leaves it to ``on_tick`` to find nothing due; this bus takes one only once the clock
+reaches the node's ``next_deadline`` (less :data:`_EARLY_S`), on a send or while waiting in a
+receive. The two agree as long as the node keeps the :class:`SteppedNode` contract, that
+``on_tick`` has nothing to send before ``next_deadline``.
 """
 
 from __future__ import annotations
@@ -48,8 +54,9 @@ def run_timers(node: SteppedNode, now: float) -> tuple[list[can.Message], float]
     """A node's timer turn: the frames its timers send at ``now`` (heartbeat, watchdog), and
     when they next fall due. What it raises ends the node.
 
-    The one turn both links take: :class:`LockstepBus` and ``firmware_stub.node.ControllerNode``'s
-    thread loop, so that a lock-step run and a threaded one cannot drift apart.
+    Both links call it for their timer turns: :class:`LockstepBus` and
+    ``firmware_stub.node.ControllerNode``'s thread loop. When they call it is not shared (see
+    the module's docstring): the thread loop on every turn, this bus at the deadline.
     """
     return node.on_tick(now), node.next_deadline()
 
