@@ -23,8 +23,11 @@ SPEC_FORMAT = (
 #: Bench bus spec meaning: start the stub as an slcan adapter on a pty and open that.
 SLCAN_PTY = "slcan-pty"
 #: Bus specs the bench takes that are not python-can specs to parse: ``virtual`` alone (a fresh
-#: channel per run) and :data:`SLCAN_PTY` (the stub's own adapter). Every reader of a spec
-#: (``--bus``, ``[bus]`` in a bench config, ``--hil-bus``) tells them apart with this one set.
+#: channel per run) and :data:`SLCAN_PTY` (the stub's own adapter). Every check of whether a
+#: spec is one to parse (``--bus`` in hil run, ``[bus]`` in a bench config, ``--hil-bus``, the
+#: bus locks) asks this set. Code that asks something else tests :data:`SLCAN_PTY` by name:
+#: starting the stub's adapter (hil.runner.controller, the plugin's fixtures), and whether a
+#: spec is a real adapter to probe (hil.pytest_plugin.session: ``virtual:NAME`` is not either).
 SPECIAL_BUSES = frozenset({"virtual", SLCAN_PTY})
 
 #: python-can interfaces that open a serial device (pyserial) named by the channel.

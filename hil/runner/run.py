@@ -27,7 +27,7 @@ import numpy as np
 
 from firmware_stub.controllers import DEFAULT_FILL_RATE_LBF_PER_S, DEFAULT_VENT_RATE_LBF_PER_S
 from hil.benchconfig import DEFAULT_STUB_START_TIMEOUT_S
-from hil.bus.open import opened_as, parse_bus_spec
+from hil.bus.open import SPECIAL_BUSES, opened_as, parse_bus_spec
 from hil.checks import Measurement, Outcome, Verdict, evaluate, verdict
 from hil.errors import ConfigError
 from hil.faults.bus import check_seams, with_faults
@@ -39,7 +39,7 @@ from hil.files import check_bus_log_name
 from hil.plant.model import PlantModel
 from hil.plant.profile import load_plant_profile
 from hil.protocol import Codec, load_codec
-from hil.runner.controller import SLCAN_PTY, StubSettings, open_bench_bus, resolve_link
+from hil.runner.controller import StubSettings, open_bench_bus, resolve_link
 from hil.runner.loop import (
     CONTROLLER_LATENCY_S,
     REPLY_TIMEOUT_S,
@@ -226,7 +226,7 @@ def run_bench(
             raise ConfigError(error.message, field="--deadband") from None
         raise
     check_bus_log_name(options.bus_log)
-    if options.bus not in (None, SLCAN_PTY):
+    if options.bus is not None and options.bus not in SPECIAL_BUSES:
         parse_bus_spec(options.bus)
     if faults:
         check_seams(faults, options.bus, options.controller, fast=options.fast, codec=codec)
