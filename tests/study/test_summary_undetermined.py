@@ -1,5 +1,6 @@
-"""A sweep row whose cases did not all end in pass or fail is undetermined: never "fails",
-never agreeing with the paper (a row of errors at MA ±2.5 used to read "fails 3/3 ✓", exit 0)."""
+"""A sweep row with no failed case whose cases did not all pass is undetermined: never "fails",
+never agreeing with the paper (a row of errors at MA ±2.5 used to read "fails 3/3 ✓", exit 0).
+A row with a failed case fails, whatever its other cases."""
 
 from __future__ import annotations
 
@@ -16,12 +17,20 @@ def _results(verdicts, controller="ma", deadband=2.5):
 
 
 @pytest.mark.parametrize("verdicts", [("error",) * 3, ("inconclusive",) * 3,
-                                      ("fail", "fail", "error")])
+                                      ("pass", "pass", "error")])
 def test_a_row_with_unjudged_cases_is_undetermined(verdicts):
     (row,) = summarise(_results(verdicts), ["ma"], [2.5])["rows"]
     assert row["paper_holds"] is False  # the paper: MA fails ±2.5
     assert row["holds"] is None and row["agrees_with_paper"] is None
-    assert row["errors"] + row["inconclusive"] == sum(v != "fail" for v in verdicts)
+    assert row["errors"] + row["inconclusive"] == sum(v != "pass" for v in verdicts)
+
+
+def test_a_failed_case_fails_the_row_beside_unjudged_ones():
+    # A failure is evidence no unjudged case takes back: the row fails (and so agrees with the
+    # paper's "MA fails ±2.5"), with the unjudged case counted, not hidden as undetermined.
+    (row,) = summarise(_results(("fail", "fail", "error")), ["ma"], [2.5])["rows"]
+    assert row["holds"] is False and row["agrees_with_paper"] is True
+    assert row["failed"] == 2 and row["errors"] + row["inconclusive"] == 1
 
 
 def test_judged_rows_still_hold_or_fail():
