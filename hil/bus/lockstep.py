@@ -13,6 +13,14 @@ each turn over python-can's virtual bus costs two thread hand-offs and a deep co
 the turns are function calls, and every frame still goes through the codec as bytes.
 
 This module knows nothing of the stub: any object with those three methods can be the node.
+What a node does in a turn is defined here once and called by both links (this bus and the stub's
+thread loop): :func:`run_timers` (the frames its timers send, and when they next fall due) and
+:func:`answer_frame` (its answers to one frame; an exception there logged, counted, served on).
+*When* a timer turn is taken is still each link's own: the thread loop takes one before every
+receive and leaves it to ``on_tick`` to find nothing due; this bus takes one only once the clock
+reaches the node's ``next_deadline`` (less :data:`_EARLY_S`), on a send or while waiting in a
+receive. The two agree as long as the node keeps the :class:`SteppedNode` contract, that
+``on_tick`` has nothing to send before ``next_deadline``.
 """
 
 from __future__ import annotations
@@ -40,6 +48,32 @@ class SteppedNode(Protocol):
 
     def next_deadline(self) -> float:
         """The clock time at which :meth:`on_tick` next has something to do."""
+
+
+def run_timers(node: SteppedNode, now: float) -> tuple[list[can.Message], float]:
+    """A node's timer turn: the frames its timers send at ``now`` (heartbeat, watchdog), and
+    when they next fall due. What it raises ends the node.
+
+    Both links call it for their timer turns: :class:`LockstepBus` and
+    ``firmware_stub.node.ControllerNode``'s thread loop. When they call it is not shared (see
+    the module's docstring): the thread loop on every turn, this bus at the deadline.
+    """
+    return node.on_tick(now), node.next_deadline()
+
+
+def answer_frame(node: SteppedNode, msg: can.Message, now: float) -> list[can.Message]:
+    """A node's turn for one received frame: its answers, in order. An exception there is a bug
+    in the node, not bad input (the node counts bad input itself): it is logged under the
+    node's module, counted in the node's ``internal_errors`` (if it counts), and the node serves
+    on. The one frame turn of both links, as :func:`run_timers` is their timer turn."""
+    try:
+        return node.on_message(msg, now)
+    except Exception:
+        logging.getLogger(type(node).__module__).exception("internal error on frame %s", msg)
+        count = getattr(node, "count", None)
+        if count is not None:
+            count("internal_errors")
+        return []
 
 
 #: Timers are run this much before the node's own deadline, so that a float rounding in
@@ -125,14 +159,7 @@ class LockstepBus(can.BusABC):
             error_state_indicator=msg.error_state_indicator,
             check=False,
         )
-        try:
-            out = node.on_message(copy, now)
-        except Exception:  # a bug, not bad input (bad input is counted): the node serves on
-            log.exception("internal error on frame %s", copy)
-            count = getattr(node, "count", None)
-            if count is not None:
-                count("internal_errors")
-            return
+        out = answer_frame(node, copy, now)
         if out:
             self._pending.extend(out)
         self._due = node.next_deadline() - _EARLY_S
@@ -171,9 +198,8 @@ class LockstepBus(can.BusABC):
         return msg
 
     def _tick(self, now: float) -> None:
-        node = self._node
         try:
-            out = node.on_tick(now)
+            out, due = run_timers(self._node, now)
         except Exception as error:
             # On a thread an exception in the timers ends the node; so it does here.
             log.exception("firmware stub timers failed")
@@ -183,7 +209,7 @@ class LockstepBus(can.BusABC):
             return
         if out:
             self._pending.extend(out)
-        self._due = node.next_deadline() - _EARLY_S
+        self._due = due - _EARLY_S
 
     def _wait(self, timeout: float | None) -> can.Message | None:
         """Nothing queued: let the wall clock pass, as a node's thread would, until a timer of

@@ -2,30 +2,29 @@
 Monte-Carlo studies of it under uncertainty (``--study FILE``), on local processes or Dask.
 
 Exit codes: 0 done (and, on the nominal plant, the paper's table agrees), 1 a row disagrees with
-the paper, 2 a case ended in error or inconclusive (its row is undetermined), 3 usage or setup
-error, 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP
-(what finished is kept: ``--table``, ``--json``).
+the paper (a row with a failed case fails, whatever its other cases), 2 no row disagrees but one
+is undetermined (no case failed, one ended in error or inconclusive), 3 usage or setup error,
+130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by SIGHUP (what finished is kept: ``--table``,
+``--json``).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
 import math
 import signal
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
 from rich.table import Table
 
 from hil.benchconfig import load_bench_config
 from hil.cli import EXIT_ABORTED
+from hil.cli import console as cli_console
 from hil.cli.argtypes import MAX_DEADBAND_LBF, bounded_int, deadband_lbf, duration_s
+from hil.cli.signals import stop_on_signals
 from hil.errors import ConfigError
 from hil.study.progress import StudyProgress
 
@@ -89,6 +88,8 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
 
 def render_table(sweep: dict[str, Any], wall_s: float) -> Table:
     """The paper's comparison as a rich table: one row per controller and deadband."""
+    from hil.runner.sweep import row_outcome
+
     table = Table(
         "controller", "band lbf", "verdict", "cycling", "opens", "max/min", "overshoot lbf",
         "RMS lbf", "gas/ideal", "paper",
@@ -97,11 +98,8 @@ def render_table(sweep: dict[str, Any], wall_s: float) -> Table:
            f" [red]INTERRUPTED: {sweep['cases_finished']} of {sweep['cases_total']} cases[/]"),
         caption="medians across draws, judged on the true plant force", pad_edge=False)
     for row in sweep["rows"]:
-        unjudged = row["errors"] + row["inconclusive"]
-        verdict = (f"[green]holds {row['passed']}/{row['runs']}[/]" if row["holds"]
-                   else f"[red]fails {row['runs'] - row['passed']}/{row['runs']}[/]"
-                   if row["holds"] is False
-                   else f"[yellow]undetermined: {unjudged}/{row['runs']} not judged[/]")
+        colour = {True: "green", False: "red", None: "yellow"}[row["holds"]]
+        verdict = f"[{colour}]{row_outcome(row)}[/]"
         paper = {True: "holds", False: "fails", None: "-"}[row["paper_holds"]]
         agrees = {True: " [green]✓[/]", False: " [red]✗[/]", None: ""}[row["agrees_with_paper"]]
         table.add_row(
@@ -144,37 +142,58 @@ def _run(args: argparse.Namespace) -> int:
     # A sweep runs the stubs on the virtual bus in simulated time: of the bench config only the
     # limits apply (its bus, clock and controller are a real bench's).
     limits = load_bench_config().file_limits
-    console = Console()
-    if not console.is_terminal:  # a pipe or CI log: don't squeeze the table into 80 columns
-        console = Console(width=120)
+    console = cli_console()
     start = time.perf_counter()
     progress: list[StudyProgress] = []
 
     def on_start(total: int, done: list) -> None:
         bar = StudyProgress(total, done=len(done), failed=sum(not r.passed for r in done),
-                            console=Console(stderr=True), label="sweep")
+                            console=cli_console(stderr=True), label="sweep")
         progress.append(bar.__enter__())
 
     def on_result(result) -> None:
         progress[0].update(result)
 
     backend = open_backend(args.dask, args.workers) if args.dask or args.workers else None
-    # SIGTERM and SIGHUP stop a study as Ctrl-C does: what finished is kept and written.
-    try:
-        with interrupt_on_signals() as received:
-            sweep = run_sweep(args.controller, args.deadband, args.seeds,
-                              scenario=args.scenario, duration_s=args.duration,
-                              workers=args.workers, root_seed=args.root_seed,
-                              uncertainty=args.uncertainty, backend=backend,
-                              table=str(args.table) if args.table else None,
-                              resume=args.resume, on_start=on_start, on_result=on_result,
-                              limits=limits or None)
-    finally:
-        if progress:
-            progress[0].__exit__(None, None, None)
-        if backend is not None:
-            backend.close()
-    wall = time.perf_counter() - start
+    # SIGTERM and SIGHUP stop a study as Ctrl-C does: what finished is kept and written. Around
+    # it, and so from the study's end with no gap, a signal is only recorded: the workers are
+    # stopped, the table, --json and --html written whole, then the command exits with the
+    # signal's code (raised there, it would kill the command between the writes).
+    with stop_on_signals(threading.Event()) as late:
+        try:
+            with stop_on_signals() as received:
+                sweep = run_sweep(args.controller, args.deadband, args.seeds,
+                                  scenario=args.scenario, duration_s=args.duration,
+                                  workers=args.workers, root_seed=args.root_seed,
+                                  uncertainty=args.uncertainty, backend=backend,
+                                  table=str(args.table) if args.table else None,
+                                  resume=args.resume, on_start=on_start, on_result=on_result,
+                                  limits=limits or None)
+        finally:
+            if progress:
+                progress[0].__exit__(None, None, None)
+            if backend is not None:
+                backend.close()
+        code = _write(args, sweep, time.perf_counter() - start, console)
+    received = received + late
+    if not sweep["complete"]:
+        kept = f"; kept in {args.table} (rerun with --resume)" if args.table else ""
+        cli_console(stderr=True).print(
+            f"hil sweep: interrupted: {sweep['cases_finished']} of {sweep['cases_total']} "
+            f"cases finished{kept}", highlight=False)
+        return 128 + received[0] if received else EXIT_ABORTED
+    if received:
+        cli_console(stderr=True).print(
+            f"hil sweep: stopped by {signal.Signals(received[0]).name} while writing what "
+            "finished (every case did; the files are whole)", highlight=False)
+        return 128 + received[0]
+    return code
+
+
+def _write(args: argparse.Namespace, sweep: dict[str, Any], wall: float, console) -> int:
+    """Print and write a sweep's results; its exit code were it complete."""
+    from hil.runner.recorder import write_json_atomically
+
     sweep["wall_s"] = wall
     if sweep["rows"]:
         console.print(render_table(sweep, wall))
@@ -183,23 +202,24 @@ def _run(args: argparse.Namespace) -> int:
         console.print(f"[red]could not run[/] {case['key']}: {case['error']}", highlight=False)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(_json_safe(sweep), indent=2, allow_nan=False) + "\n")
+        write_json_atomically(args.json, _json_safe(sweep))
         console.print(f"written: {args.json}")
     if not sweep["complete"]:
-        kept = f"; kept in {args.table} (rerun with --resume)" if args.table else ""
-        Console(stderr=True).print(
-            f"hil sweep: interrupted: {sweep['cases_finished']} of {sweep['cases_total']} "
-            f"cases finished{kept}", highlight=False)
-        return 128 + received[0] if received else EXIT_ABORTED
+        return EXIT_ABORTED
     if getattr(args, "html", None):
         from hil.report import write_sweep_report
 
         console.print(f"report: {write_sweep_report(sweep, args.html)}")
-    disagree = [r for r in sweep["rows"] if r["agrees_with_paper"] is False]
-    if disagree:
+    return exit_code(sweep["rows"])
+
+
+def exit_code(rows: list[dict[str, Any]]) -> int:
+    """A finished sweep's exit code from its rows: 1 if one disagrees with the paper, else 2 if
+    one is undetermined, else 0."""
+    if any(r["agrees_with_paper"] is False for r in rows):
         return 1
     # A case in error or inconclusive judged nothing: the study is not done, whatever agrees.
-    return 2 if any(r["holds"] is None for r in sweep["rows"]) else 0
+    return 2 if any(r["holds"] is None for r in rows) else 0
 
 
 def _resolve(args: argparse.Namespace) -> None:
@@ -220,31 +240,6 @@ def _resolve(args: argparse.Namespace) -> None:
             setattr(args, name, None)
     if not hasattr(args, "resume"):
         args.resume = False
-
-
-@contextlib.contextmanager
-def interrupt_on_signals() -> Iterator[list[int]]:
-    """While inside, SIGTERM and SIGHUP raise KeyboardInterrupt in the main thread, once: a
-    study's Ctrl-C path (queued cases cancelled, running ones stopped, what finished kept).
-    Yields the list the signal's number is put in (exit with ``128 + received[0]``); the old
-    handlers are back on leaving. ``hil sweep`` and ``hil tune`` both stop this way."""
-    received: list[int] = []
-
-    def handler(signum: int, _frame: object) -> None:
-        if not received:
-            received.append(signum)
-            raise KeyboardInterrupt
-
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        previous = {sig: signal.signal(sig, handler)
-                    for sig in (getattr(signal, n, None) for n in ("SIGTERM", "SIGHUP"))
-                    if sig}
-    try:
-        yield received
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 def _json_safe(value: Any) -> Any:

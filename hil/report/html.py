@@ -42,7 +42,7 @@ th, td { border-bottom: 1px solid #ddd; padding: 0.25em 0.6em; text-align: left;
          vertical-align: top; }
 th { background: #f4f4f4; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 td.o-pass { color: #1a9850; font-weight: bold; } td.o-fail { color: #d73027; font-weight: bold; }
-td.o-info { color: #777; }
+td.o-info { color: #777; } td.o-undetermined { color: #b35806; font-weight: bold; }
 .meta td:first-child { color: #555; } img { max-width: 100%; height: auto; border: 1px solid #eee; }
 code, pre { font-family: ui-monospace, "SFMono-Regular", Menlo, Consolas, monospace;
             background: #f6f6f6; padding: 0.1em 0.3em; }
@@ -228,6 +228,8 @@ def judge_and_write_run_report(
 
 def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
     """The HTML page of a sweep: the paper's table and its figure."""
+    from hil.runner.sweep import row_outcome
+
     title = f"vbs-hil sweep: {sweep.get('scenario', '')}"
     body = [f"<h1>{_e(title)}</h1>",
             f"<p>{_e(sweep.get('seeds'))} seed(s) per row, medians across seeds, judged on the "
@@ -238,14 +240,12 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
             "<th>overshoot</th><th>RMS error</th><th>air / ideal</th></tr>")
     rows = []
     for r in sweep.get("rows", []):
-        holds = f"holds {r['passed']}/{r['runs']}" if r["holds"] else (
-            f"fails {r['runs'] - r['passed']}/{r['runs']}" if r["holds"] is False
-            else f"undetermined ({r['runs'] - r['passed']}/{r['runs']} not pass or fail)")
+        holds = row_outcome(r)
         paper = {True: "holds", False: "fails", None: "-"}[r.get("paper_holds")]
         agrees = {True: " ✓", False: " ✗", None: ""}[r.get("agrees_with_paper")]
         rows.append(
             f"<tr><td>{_e(r['controller'].upper())}</td><td>±{r['deadband_lbf']:g} lbf</td>"
-            f"<td class=\"o-{'pass' if r['holds'] else 'fail'}\">{_e(holds)}</td>"
+            f"<td class=\"o-{_ROW_CLASS[r['holds']]}\">{_e(holds)}</td>"
             f"<td>{_e(paper + agrees)}</td>"
             f"<td class=\"num\">{r['limit_cycling_runs']}/{r['runs']}</td>"
             f"<td class=\"num\">{r['median_openings']:.0f}</td>"
@@ -273,10 +273,23 @@ def sweep_report_html(sweep: dict[str, Any], image: bytes) -> str:
                     "<th>seed</th><th>verdict</th><th>failed checks</th></tr>" + "".join(
                         f"<tr><td>{_e(c['controller'].upper())}</td>"
                         f"<td>±{c['deadband_lbf']:g}</td><td>{c['seed']}</td>"
-                        f"<td class=\"o-{'pass' if c['verdict'] == 'pass' else 'fail'}\">"
+                        f"<td class=\"o-{_case_class(c['verdict'])}\">"
                         f"{_e(c['verdict'])}</td><td>{_e(', '.join(c.get('failed', [])))}</td>"
                         "</tr>" for c in cases) + "</table>")
     return _page(title, body)
+
+
+#: A sweep row's cell class by its ``holds``: a row with a failed case fails (False); an
+#: undetermined row (None: no failure, but a case the bench could not judge) is not a failure
+#: and is not drawn as one.
+_ROW_CLASS = {True: "pass", False: "fail", None: "undetermined"}
+
+
+
+def _case_class(verdict: str) -> str:
+    """A case's cell class: pass, fail, or undetermined (inconclusive, aborted, incomplete,
+    error: the bench could not judge the controller)."""
+    return verdict if verdict in ("pass", "fail") else "undetermined"
 
 
 def _parameters(case: dict[str, Any]) -> str:
@@ -293,5 +306,7 @@ def write_sweep_report(sweep: dict[str, Any], out: str | Path) -> Path:
     page = sweep_report_html(sweep, sweep_plot(sweep))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(page, encoding="utf-8")
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(out)  # whole or not at all, as the run's report
     return out
