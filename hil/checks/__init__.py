@@ -9,10 +9,10 @@ Each check is declared once in :data:`SPECS` (:mod:`hil.checks.specs`: name, uni
 doc, whether it needs the plant); the default limits derive from there, and the evaluators, one
 module per family (:mod:`~hil.checks.timing`, :mod:`~hil.checks.controller`,
 :mod:`~hil.checks.stability_checks` for ``stability.*`` and ``estimate.*``,
-:mod:`~hil.checks.evidence` for ``record.longest_hold_s`` (a run too short to judge is
-inconclusive), :mod:`~hil.checks.valves`, :mod:`~hil.checks.gas`, :mod:`~hil.checks.plant`,
-:mod:`~hil.checks.bus`, :mod:`~hil.checks.faults`, :mod:`~hil.checks.failsafe` for
-``safety.watchdog_close_s``), build each measurement from its spec.
+:mod:`~hil.checks.evidence` for ``record.longest_judged_hold_s`` (a run with no hold that
+could fail settling is inconclusive), :mod:`~hil.checks.valves`, :mod:`~hil.checks.gas`,
+:mod:`~hil.checks.plant`, :mod:`~hil.checks.bus`, :mod:`~hil.checks.faults`,
+:mod:`~hil.checks.failsafe` for ``safety.watchdog_close_s``), build each measurement from its spec.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from hil.checks import (
     timing,
     valves,
 )
-from hil.checks.evidence import LONGEST_HOLD_CHECK
+from hil.checks.evidence import JUDGED_HOLD_CHECK
 from hil.checks.measurement import Limit, Measurement, Outcome, at_least, at_most
 from hil.checks.record import RunRecord
 from hil.checks.specs import RUN_DEADBAND, SPECS, CheckSpec, FollowsDeadband, limit_bound
@@ -45,6 +45,7 @@ __all__ = [
     "BENCH_SELF_CHECK",
     "BENCH_SELF_CHECKS",
     "DEFAULT_LIMITS",
+    "JUDGED_HOLD_CHECK",
     "LONGEST_HOLD_CHECK",
     "RECEIVE_DROPPED_CHECK",
     "RUN_DEADBAND",
@@ -90,7 +91,10 @@ BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late
 #: the verdict is inconclusive whatever else failed (a missed reply may be one of them).
 RECEIVE_DROPPED_CHECK = "bus.receive_dropped_frames"
 #: Checks that judge the record, not the controller: passing, they pass no run by themselves.
-_NOT_CONTROLLER = frozenset({RECEIVE_DROPPED_CHECK, LONGEST_HOLD_CHECK})
+#: The former name of :data:`JUDGED_HOLD_CHECK` in code (the check is renamed: it measures the
+#: judged part of a hold, not its length).
+LONGEST_HOLD_CHECK = JUDGED_HOLD_CHECK
+_NOT_CONTROLLER = frozenset({RECEIVE_DROPPED_CHECK, JUDGED_HOLD_CHECK})
 #: The controller's failures that already leave the bench's late windows out: they stand even
 #: when some windows were the bench's.
 CONTROLLER_OWN_FAILURES = frozenset({"timing.missed_replies", "controller.failures",
@@ -133,6 +137,10 @@ def resolve_limits(
             # a loosened one would pass a run judged on part of what happened.
             raise ConfigError("frames the receiver dropped always make a run inconclusive; "
                               "this limit cannot be set", field=f"limits.{name}")
+        if name == JUDGED_HOLD_CHECK and not bound > 0:
+            # 0 would pass a run in which the force never left the band: judged on nothing.
+            raise ConfigError(f"expected a time > 0 s (the judged hold a run needs), got "
+                              f"{bound!r}", field=f"limits.{name}")
         limits[name] = Limit(limits[name].op, float(bound))
     return limits
 
@@ -188,7 +196,8 @@ def verdict(
     """Aborted if cut short by the user; incomplete if the record does not cover the scenario
     (a run that was killed); inconclusive if the bench was late, if the receiver dropped
     frames, if the run was too short to judge the controller's stability
-    (``record.longest_hold_s``) and nothing else failed, or if no check could be judged at all
+    (``record.longest_judged_hold_s``) or a check's answer is unknown (:attr:`Measurement.unknown`:
+    a hold's settling cut off) and nothing else failed, or if no check could be judged at all
     (checks not judged never pass a run by themselves); else pass or fail."""
     if aborted:
         return Verdict.ABORTED
@@ -204,9 +213,9 @@ def verdict(
                                       and not failed & CONTROLLER_OWN_FAILURES):
         return Verdict.INCONCLUSIVE
     # Too short to judge stability stops a pass, not a failure: what the run saw fail, failed.
-    if failed - {LONGEST_HOLD_CHECK}:
+    if failed - {JUDGED_HOLD_CHECK}:
         return Verdict.FAIL
-    if failed:
+    if failed or any(m.unknown for m in measurements):
         return Verdict.INCONCLUSIVE
     # The bench's own checks judge the bench, not the controller; nor does the count of frames
     # the receiver dropped (nothing dropped judges nothing), nor the length of the record.

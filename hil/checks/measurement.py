@@ -135,6 +135,23 @@ class Measurement:
         It never fails a run, and never passes one either (:attr:`judged` is False)."""
         return cls(name, math.nan, unit, limit, Outcome.INFO, None, why)
 
+    @classmethod
+    def unknown_answer(
+        cls, name: str, unit: str, limit: Limit | None, why: str, *, at_s: float | None = None,
+        **extra: Any,
+    ) -> Measurement:
+        """A check whose answer the record cannot give (a hold that ended before it could fail
+        settling, never settled): no value, outcome INFO, ``why`` its detail, and
+        :attr:`unknown`: unlike :meth:`unjudged` (the protocol does not allow it), it stops a
+        pass, as too little evidence does (:func:`hil.checks.verdict`)."""
+        return cls(name, math.nan, unit, limit, Outcome.INFO, at_s, why,
+                   {**extra, "unknown": True})
+
+    @property
+    def unknown(self) -> bool:
+        """Whether the record could not answer this check (:meth:`unknown_answer`)."""
+        return bool(self.extra.get("unknown"))
+
     @property
     def passed(self) -> bool:
         return self.outcome is not Outcome.FAIL

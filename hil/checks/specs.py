@@ -147,10 +147,11 @@ _SPECS: tuple[CheckSpec, ...] = (
               "holds that oscillate: ≥ 2 alternating-sign band exits, or 1 with ≥ 2 fill↔vent "
               "reversals a minute; the dominant frequency in 0.05–0.5 Hz is reported",
               needs_plant=_TRUE_FORCE),
-    CheckSpec("record.longest_hold_s", "s", at_least(15.0),
-              "the record's longest hold (constant setpoint and band, and payload where known): "
-              "shorter than the default settling limit no hold could fail settling, so the run "
-              "is too short to judge and, unless another check failed, inconclusive"),
+    CheckSpec("record.longest_judged_hold_s", "s", at_least(15.0),
+              "over the holds, the longest time from the force first out of the band (true "
+              "force; measured from a bus log) to the hold's last sample: under the settling "
+              "limit (or this bound, if lower) no hold could fail settling and the run is, "
+              "unless another check failed, inconclusive"),
     # The same figures on the controller's own estimate: information, judged by no limit.
     CheckSpec("estimate.max_overshoot_lbf", "lbf", None,
               "stability.max_overshoot_lbf on the controller's estimate"),

@@ -76,7 +76,6 @@ def measure_holds(
         ((s.settled_at if s.settled_at is not None else s.hold.stop) - s.hold.start) * period
         for s in stats
     ]
-    worst_settle = int(np.argmax(settle))
     in_band = [s.time_in_band for s in stats]
     worst_band = int(np.argmin(in_band))
     cycling = [s for s in stats if s.limit_cycle]
@@ -86,18 +85,40 @@ def measure_holds(
         return (f"hold at {s.hold.setpoint_lbf:g} ± {s.hold.deadband_lbf:g} lbf from "
                 f"t = {t[s.hold.start]:.1f} s")
 
+    def settling() -> Measurement:
+        detail = (f"{what} into the band to stay"
+                  + (f" (within ± {settle_tolerance_lbf:.2f} lbf beyond it, what the load cell "
+                     "resolves in 15 s)" if settle_tolerance_lbf > 0 else ""))
+        spec = checks.settling
+        limit = lim.get(spec.name)
+        # A hold that never settled and ended within the limit could not fail it: its settling
+        # time is unknown, not its length. Judged only if another hold failed anyway.
+        cut = [k for k, s in enumerate(stats) if s.settled_at is None
+               and limit is not None and limit(settle[k])]
+        known = [k for k in range(len(stats)) if k not in cut]
+        worst = max(known, key=lambda k: settle[k]) if known else None
+        if worst is not None and (not cut or not spec.judge(settle[worst], lim).passed):
+            return spec.judge(
+                settle[worst], lim, at_s=float(t[stats[worst].hold.start]),
+                detail=f"{detail}, {step_text(stats[worst])}"
+                + ("" if stats[worst].settled_at is not None else " (never settled)"))
+        first = stats[cut[0]]
+        return Measurement.unknown_answer(
+            spec.name, spec.unit, limit, at_s=float(t[first.hold.start]),
+            why=f"settling unknown: the {step_text(first)} never settled and ended after "
+            f"{settle[cut[0]]:g} s, within the limit ({limit}), so it could not fail it"
+            + (f" ({len(cut)} such holds)" if len(cut) > 1 else "")
+            + ("" if worst is None else
+               f"; the other holds' worst: {settle[worst]:g} s, {step_text(stats[worst])}")
+            + "; the run is inconclusive unless another check failed",
+            unsettled_holds=len(cut))
+
     return [
         checks.overshoot.judge(
             worst_over.overshoot_lbf, lim,
             at_s=None if worst_over.overshoot_at is None else float(t[worst_over.overshoot_at]),
             detail=f"{what} beyond the band in the {step_text(worst_over)}"),
-        checks.settling.judge(
-            settle[worst_settle], lim, at_s=float(t[stats[worst_settle].hold.start]),
-            detail=f"{what} into the band to stay"
-            + (f" (within ± {settle_tolerance_lbf:.2f} lbf beyond it, what the load cell "
-               "resolves in 15 s)" if settle_tolerance_lbf > 0 else "")
-            + f", {step_text(stats[worst_settle])}"
-            + ("" if stats[worst_settle].settled_at is not None else " (never settled)")),
+        settling(),
         checks.in_band.judge(
             in_band[worst_band], lim, at_s=float(t[stats[worst_band].hold.start]),
             detail=f"fraction of the {step_text(stats[worst_band])} with the {what} in band "

@@ -41,7 +41,8 @@ def by_name(measurements):
 
 
 def test_a_quiet_hold_passes_everything():
-    m = by_name(evaluate(record(np.full(600, 30.5))))
+    # Out of the band for its first second (so the hold judges the controller), then quiet.
+    m = by_name(evaluate(record(np.r_[np.full(10, 33.0), np.full(590, 30.5)])))
     assert all(x.outcome is not Outcome.FAIL for x in m.values()), [
         x.summary() for x in m.values() if x.outcome is Outcome.FAIL]
     assert verdict(list(m.values())) is Verdict.PASS
