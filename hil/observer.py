@@ -3,6 +3,10 @@
 :class:`BusObserver` is a python-can ``Listener``. Fed a live bus (``hil watch``) or a recorded
 bus log (``hil check LOG``), it pairs every LoadCell with the ValveCmd echoing its counter, as the
 bench does, and keeps the setpoint from Setpoint frames and the heartbeats from ControllerStatus.
+A setpoint is in force only while its frames keep coming (no longer than
+:data:`STALE_SETPOINT_CYCLES` of the DBC's cycle time without one) and ask to regulate (Mode
+HOLD asks the controller to keep its valves closed): a LoadCell without one has a NaN setpoint,
+judged for its reply but in no hold.
 The bus carries the *measured* force and the controller's *estimate*, never the plant's true force
 or its air: the checks that need those (:data:`NEEDS_PLANT`) cannot be judged from the bus, and
 :func:`hil.recorded.judge_record` says so instead of guessing.
@@ -36,6 +40,7 @@ from hil.protocol import (
     FrameError,
     LoadCell,
     Setpoint,
+    SetpointMode,
     ValveCmd,
     load_codec,
 )
@@ -55,6 +60,10 @@ NEEDS_PLANT: dict[str, str] = {
 #: Out-of-sequence LoadCells that follow each other this many times in a row, with none of the
 #: sequence judged so far between them, become the sequence judged (the old sender stopped).
 RESYNC_AFTER = 3
+#: Setpoint frames that stop for more than this many of their cycles (the DBC's cycle time) leave
+#: the setpoint unknown: the mission may have moved on, and a hold kept from the last frame seen
+#: would judge the controller against a setpoint nobody asked for any more.
+STALE_SETPOINT_CYCLES = 3
 #: How long the receive thread rests after each error once errors come in a row.
 _ERROR_BACKOFF_S = 0.005
 
@@ -118,6 +127,14 @@ class BusObserver(can.Listener):
         self._t0: float | None = None
         self._t_last = 0.0
         self._setpoint: tuple[float, float] | None = None
+        # None: Setpoint is an event frame (or absent): it cannot go stale.
+        cycle = self.codec.cycle_time_s(Setpoint) if self.codec.has(Setpoint) else None
+        self._setpoint_stale_s = None if cycle is None else STALE_SETPOINT_CYCLES * cycle
+        self._setpoint_t = -math.inf
+        self._setpoint_regulate = True
+        #: LoadCell frames with no setpoint in force (Setpoint frames stopped, or Mode HOLD):
+        #: recorded with a NaN setpoint, so no hold spans them.
+        self.without_setpoint = 0
         self.pairing = ReplyPairing(self.builder, self._finish, seen_by=" (seen on the bus)",
                                     contract=self.codec.reply_contract)
         self._valves = (False, False)
@@ -234,6 +251,8 @@ class BusObserver(can.Listener):
         elif isinstance(frame, Setpoint):
             self.bench_frames += 1
             self._setpoint = (frame.setpoint_lbf, frame.deadband_lbf)
+            self._setpoint_t = t_s
+            self._setpoint_regulate = frame.mode != SetpointMode.HOLD
         elif isinstance(frame, ValveCmd):
             self.controller_frames += 1
             self._on_valvecmd(frame, t_s)
@@ -316,6 +335,14 @@ class BusObserver(can.Listener):
             return
         sp, db = self._setpoint
         nan = math.nan
+        stale = self._setpoint_stale_s is not None and t_s - self._setpoint_t > \
+            self._setpoint_stale_s
+        if stale or not self._setpoint_regulate:
+            # No setpoint in force: its rows still judge the replies, but a NaN setpoint starts
+            # a new hold at each of them (NaN differs from everything), so no hold spans them
+            # and none of them is out of a band (:mod:`hil.checks.evidence`).
+            sp = nan
+            self.without_setpoint += 1
         fill, vent = self._valves
         # What the bus cannot tell (the plant) stays NaN; the reply fills in its own fields.
         row = TraceRow(

@@ -234,6 +234,9 @@ def print_result(console: Console, result: RunResult) -> None:
     console.print(table)
     for m in result.failures():
         console.print(f"[red]FAIL[/] {m.summary()}")
+    for m in result.measurements:
+        if m.unknown:  # not judged for want of evidence: it stops the pass, so say why
+            console.print(f"[yellow]unknown[/] {m.name}: {m.detail}", highlight=False)
     for why in sorted(set(result.loop.record.not_judged.values())):
         names = sorted(n for n, w in result.loop.record.not_judged.items() if w == why)
         console.print(f"[dim]not judged[/] {', '.join(names)}: {why}", highlight=False)
