@@ -17,10 +17,17 @@ _FAILURES = SPECS["controller.failures"]
 _UNPROMPTED = SPECS["controller.unprompted_watchdog_closes"]
 
 
-#: How ``controller.failures`` names an event-contract run in which nothing came from a
-#: controller (:func:`no_controller`).
+#: How a loop before the check judged it recorded an event-contract run in which nothing came
+#: from a controller (a report of then holds it in its list: counted once).
 NO_CONTROLLER = ("no ValveCmd and no status from the controller in the whole run (the event "
                  "contract owes no reply): nothing shows a controller on the bus")
+
+
+def no_controller_text(duration_s: float) -> str:
+    """How ``controller.failures`` names it (:func:`no_controller`), with how long the run was:
+    a run cut short was not "the whole run" its scenario asked for."""
+    return (f"no ValveCmd and no status from the controller in the run's {duration_s:g} s (the "
+            "event contract owes no reply): nothing shows a controller on the bus")
 
 
 def no_controller(record: RunRecord) -> bool:
@@ -38,7 +45,7 @@ def measure(record: RunRecord, lim: Mapping[str, Limit]) -> list[Measurement]:
     failures = list(record.controller_failures)
     # A report written when the loop itself recorded it holds it already: counted once.
     if no_controller(record) and not any(how == NO_CONTROLLER for _, how in failures):
-        failures.append((record.duration_s, NO_CONTROLLER))
+        failures.append((record.duration_s, no_controller_text(record.duration_s)))
     return [_FAILURES.judge(len(failures), lim, at_s=failures[0][0] if failures else None,
                             detail="; ".join(how for _, how in failures)),
             unprompted_closes(record, lim)]

@@ -141,9 +141,17 @@ def run_report_html(run: RecordedRun, measurements: list[Measurement], verdict: 
         body.append(f"<p class=\"note\">{_e('; '.join(refused(report['scheduling'])))}: the "
                     f"bench ran at normal priority; {_e(GRANT_HINT)}</p>")
     failures = report.get("controller_failures") or []
-    if failures:
+    # The check judges more than the loop recorded (nothing from a controller under the event
+    # contract): what it says that the list does not, shown too.
+    judged = next((c for c in checks if c["name"] == "controller.failures"
+                   and c["outcome"] == "fail"), None)
+    listed = {f["how"] for f in failures}
+    more = [how for how in (judged["detail"].split("; ") if judged else [])
+            if not any(how in known for known in listed)]
+    if failures or more:
         body.append("<h2>controller failures</h2><ul>" + "".join(
-            f"<li>t = {f['t_s']:.1f} s: {_e(f['how'])}</li>" for f in failures) + "</ul>")
+            f"<li>t = {f['t_s']:.1f} s: {_e(f['how'])}</li>" for f in failures)
+            + "".join(f"<li>{_e(how)}</li>" for how in more) + "</ul>")
     for note in run.notes:
         body.append(f"<p class=\"note\">{_e(note)}</p>")
     body.append("<h2>checks</h2>")

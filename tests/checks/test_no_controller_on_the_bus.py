@@ -98,3 +98,21 @@ def test_other_contracts_and_an_old_report_are_not_counted_twice():
     rec.reply_contract = "event"
     rec.controller_failures = [(20.0, NO_CONTROLLER)]  # as a loop before this recorded it
     assert {m.name: m for m in evaluate(rec)}["controller.failures"].value == 1
+
+
+def test_the_failure_says_how_long_the_run_was_not_the_whole_run():
+    # A run cut short (aborted) is not the whole run its scenario asked for.
+    rec = _event_record(beats=False)
+    rec.duration_s = 7.3
+    failures = {m.name: m for m in evaluate(rec)}["controller.failures"]
+    assert "in the run's 7.3 s" in failures.detail and "whole run" not in failures.detail
+
+
+def test_the_html_report_shows_the_failure_from_the_checks(nobody, tmp_path):
+    from hil.report.html import write_run_report
+
+    _, folder, _ = nobody
+    page = write_run_report(folder, tmp_path / "report.html").read_text(encoding="utf-8")
+    # report.json's own list is the loop's, which no longer holds it: the checks do.
+    section = page[page.index("<h2>controller failures</h2>"):page.index("<h2>checks</h2>")]
+    assert "nothing shows a controller on the bus" in section
