@@ -403,6 +403,26 @@ def _codec_of(report: dict | None) -> Codec | None:
     return load_codec(dbc, mapping)
 
 
+def _reply_contract(report: dict | None, codec: Codec | None) -> str:
+    """What controller.failures needs under the event contract (no reply owed): the contract
+    the run spoke, as its ``report.json`` recorded it, where it did (the mapping file it names
+    may have been edited since); else the codec's (the files given, or the repository's).
+
+    Raises:
+        ConfigError: naming ``report.json``'s field, for a contract that is none.
+    """
+    from hil.protocol.mapping import REPLY_CONTRACTS
+
+    protocol = (report or {}).get("protocol")
+    recorded = protocol.get("reply_contract") if isinstance(protocol, dict) else None
+    if recorded is None:
+        return (codec or load_codec()).reply_contract
+    if recorded not in REPLY_CONTRACTS:
+        raise ConfigError(f"expected one of {', '.join(REPLY_CONTRACTS)}, got {recorded!r}",
+                          source="report.json", field="protocol.reply_contract")
+    return str(recorded)
+
+
 def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     """Rebuild the record of the run in ``folder`` (``trace.csv``, ``report.json``, bus log).
 
@@ -508,9 +528,7 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     record = builder.build(None if incomplete else duration_s)
     # Absent from a report written before they were kept: unknown, not none.
     record.watchdog_close_t_s = None if closes is None else np.asarray(closes, dtype=float)
-    # What controller.failures needs under the event contract (no reply owed): the codec's,
-    # that is the protocol the run spoke, or the one given for its files.
-    record.reply_contract = (codec or load_codec()).reply_contract
+    record.reply_contract = _reply_contract(report, codec)
     not_judged = section.get("not_judged") if isinstance(section, dict) else None
     if isinstance(not_judged, dict):
         record.not_judged = {str(k): str(v) for k, v in not_judged.items()}

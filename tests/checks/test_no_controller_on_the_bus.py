@@ -116,3 +116,44 @@ def test_the_html_report_shows_the_failure_from_the_checks(nobody, tmp_path):
     # report.json's own list is the loop's, which no longer holds it: the checks do.
     section = page[page.index("<h2>controller failures</h2>"):page.index("<h2>checks</h2>")]
     assert "nothing shows a controller on the bus" in section
+
+
+def _copy_with_report(folder, dst, change):
+    import json
+    import shutil
+
+    shutil.copytree(folder, dst)
+    report = json.loads((dst / "report.json").read_text())
+    change(report)
+    (dst / "report.json").write_text(json.dumps(report))
+    return dst
+
+
+def test_the_contract_is_the_one_the_run_recorded_not_the_mapping_file_now(nobody, tmp_path):
+    _, folder, mapping = nobody
+    # The mapping file edited after the run: the run spoke the event contract all the same.
+    edited = tmp_path / "edited.toml"
+    edited.write_text(mapping.read_text().replace('reply = "event"', 'reply = "echo"'))
+
+    def point_at_edited(report):
+        assert report["protocol"]["reply_contract"] == "event"
+        report["protocol"]["mapping"] = str(edited)
+
+    copy = _copy_with_report(folder, tmp_path / "run", point_at_edited)
+    recorded = load(copy)
+    assert recorded.record.reply_contract == "event"
+    _assert_nobody_there(*recorded.judge())
+
+
+def test_a_recorded_contract_that_is_none_is_refused_naming_the_field(nobody, tmp_path):
+    from hil.errors import ConfigError
+
+    _, folder, _ = nobody
+
+    def spoil(report):
+        report["protocol"]["reply_contract"] = "maybe"
+
+    copy = _copy_with_report(folder, tmp_path / "run", spoil)
+    with pytest.raises(ConfigError) as error:
+        load(copy)
+    assert error.value.field == "protocol.reply_contract" and "maybe" in error.value.message
