@@ -12,6 +12,7 @@ import pytest
 
 from hil.cli import main
 from hil.runner.run import RunOptions, run_bench
+from tests.judged import QUICK_STEP
 
 
 def hil(capsys, *argv: str) -> tuple[int, str]:
@@ -44,10 +45,10 @@ def assert_refused(code: int, err: str, *names: str) -> None:
 
 @pytest.fixture(scope="session")
 def good_run(tmp_path_factory) -> Path:
-    """A real 15 s run folder (trace.csv, report.json, bus.blf) to copy and break: long enough
-    to be judged (record.longest_hold_s), so a good run's files pass."""
+    """A real 16 s run folder (trace.csv, report.json, bus.blf) to copy and break: a step that
+    judges the controller (record.longest_judged_hold_s), so a good run's files pass."""
     out = tmp_path_factory.mktemp("good") / "run"
-    run_bench(RunOptions(duration_s=15.0, out_dir=out))
+    run_bench(RunOptions(scenario=str(QUICK_STEP), out_dir=out))
     return out
 
 

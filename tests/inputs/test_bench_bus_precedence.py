@@ -14,6 +14,7 @@ import can
 import pytest
 
 from hil.cli import main
+from tests.judged import QUICK_STEP
 from tests.pytest_plugin.test_real_board_doc import board  # noqa: F401  (a fixture)
 
 #: A bench file for another adapter: PCAN at a rate slcan does not have, with a driver option.
@@ -89,10 +90,9 @@ def test_a_file_without_a_bus_keeps_its_keywords_for_python_cans_bus_only(bench,
 def test_hil_run_on_another_bus_gets_none_of_the_files_keywords(bench, capsys):
     pytest.importorskip("serial")
     (bench / "vbs-hil.toml").write_text(PCAN_BENCH)
-    # Lowered on purpose: 2 s is too short to judge stability, and this is about the bus.
+    # A step that judges the controller, so the run can pass; this is about the bus.
     code, _out, err = hil(capsys, "run", "--no-dashboard", "--bus", "slcan-pty",
-                          "--duration", "2", "--limit", "record.longest_hold_s=2",
-                          "--out", bench / "r")
+                          "--scenario", QUICK_STEP, "--out", bench / "r")
     assert code == 0, err
     opened = json.loads((bench / "r" / "report.json").read_text())["bus"]["opened"]
     assert opened["interface"] == "slcan"

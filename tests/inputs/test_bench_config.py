@@ -12,6 +12,7 @@ import pytest
 from hil.benchconfig import load_bench_config
 from hil.paths import fixtures_dir
 from tests.inputs.conftest import assert_refused, hil
+from tests.judged import QUICK_STEP
 
 
 @pytest.fixture
@@ -105,12 +106,12 @@ def test_a_bad_value_is_one_line_naming_file_and_key(bench, capsys, text, key, c
 def test_hil_run_takes_controller_out_and_limits_from_it(bench, capsys):
     (bench / "vbs-hil.toml").write_text(
         'controller = "ma"\nout = "results"\n[limits]\n"valves.max_opens_per_min" = 40\n')
-    # 15 s: long enough to be judged (record.longest_hold_s), so the run can pass.
-    code, _err = hil(capsys, "run", "--no-dashboard", "--duration", "15",
+    # A step that judges the controller (record.longest_judged_hold_s), so the run can pass.
+    code, _err = hil(capsys, "run", "--no-dashboard", "--scenario", QUICK_STEP,
                      "--limit", "gas.waste_ratio=9")
     assert code == 0, _err
     (folder,) = (bench / "results").iterdir()
-    assert folder.name.startswith("paper-step-ma-")
+    assert folder.name.startswith("quick-step-ma-")
     report = json.loads((folder / "report.json").read_text())
     assert report["controller"]["kind"] == "ma"
     assert report["record"]["limits"] == {"valves.max_opens_per_min": 40.0,
@@ -141,9 +142,9 @@ def test_the_bus_as_opened_is_in_the_report(bench, capsys):
     can's real slcan driver gets it, and report.json says so (not "python-can config")."""
     pytest.importorskip("serial")
     (bench / "vbs-hil.toml").write_text('[bus]\nspec = "slcan-pty"\nbitrate = 500000\n')
-    # Lowered on purpose: 2 s is too short to judge stability, and this is about the bus.
-    code, _err = hil(capsys, "run", "--no-dashboard", "--duration", "2",
-                     "--limit", "record.longest_hold_s=2", "--out", bench / "r")
+    # A step that judges the controller, so the run can pass; this is about the bus.
+    code, _err = hil(capsys, "run", "--no-dashboard", "--scenario", QUICK_STEP,
+                     "--out", bench / "r")
     assert code == 0, _err
     opened = json.loads((bench / "r" / "report.json").read_text())["bus"]["opened"]
     assert opened["interface"] == "slcan" and opened["channel"].startswith("/dev/pts/")

@@ -12,14 +12,15 @@ import pytest
 from hil.cli import main
 from hil.paths import fixtures_dir
 from hil.runner.run import RunOptions, run_bench
+from tests.judged import QUICK_STEP
 
 
 @pytest.fixture(scope="module")
 def alt_run(tmp_path_factory):
-    """A 15 s run (long enough to be judged: record.longest_hold_s) on the alternative DBC and
-    mapping: its bus log speaks fixtures/vbs-alt.dbc."""
+    """A 16 s run with a step (one that judges the controller: record.longest_judged_hold_s) on
+    the alternative DBC and mapping: its bus log speaks fixtures/vbs-alt.dbc."""
     out = tmp_path_factory.mktemp("alt") / "run"
-    run_bench(RunOptions(duration_s=15.0, out_dir=out, dbc=fixtures_dir() / "vbs-alt.dbc",
+    run_bench(RunOptions(scenario=str(QUICK_STEP), out_dir=out, dbc=fixtures_dir() / "vbs-alt.dbc",
                          mapping=fixtures_dir() / "vbs-alt.toml"))
     return out
 
@@ -37,7 +38,7 @@ def check(capsys, *argv) -> tuple[int, str, str]:
     return code, captured.out, captured.err
 
 
-#: Heartbeats come every 0.5 s and the longest gap in a 15 s log is 1 s: 0.8 s fails it.
+#: Heartbeats come every 0.5 s and the longest gap in a 16 s log is 1 s: 0.8 s fails it.
 STRICT = '[limits]\n"timing.heartbeat_period_max_s" = 0.8\n'
 
 
@@ -60,7 +61,7 @@ def test_a_bus_log_is_decoded_with_the_bench_configs_dbc(bench, capsys, alt_run)
     (bench / "vbs-hil.toml").write_text('dbc = "vbs-alt.dbc"\nmapping = "vbs-alt.toml"\n')
     code, out, err = check(capsys, alt_run / "bus.blf")
     assert code == 0, out + err  # was exit 3: decoded with fixtures/vbs.dbc, no LoadCell in it
-    assert "150 samples" in out and f"bench config {bench / 'vbs-hil.toml'}" in out
+    assert "160 samples" in out and f"bench config {bench / 'vbs-hil.toml'}" in out
     # --dbc and --mapping still win: the default protocol finds nothing to judge.
     code, _out, err = check(capsys, alt_run / "bus.blf", "--dbc", fixtures_dir() / "vbs.dbc",
                             "--mapping", fixtures_dir() / "vbs.toml")

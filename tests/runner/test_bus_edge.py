@@ -17,6 +17,7 @@ import pytest
 from hil.bus.health import BROKEN_AFTER_ERRORS, BROKEN_AFTER_S, SPIN_AFTER_S, ErrorStreak
 from hil.checks import Verdict
 from hil.runner.run import RunOptions, run_bench
+from tests.judged import QUICK_STEP
 
 BENCH_IDS = {0x080, 0x100}  # Setpoint, LoadCell
 CONTROLLER_IDS = {0x101, 0x700}  # ValveCmd, ControllerStatus
@@ -27,8 +28,9 @@ CONTROLLER_IDS = {0x101, 0x700}  # ValveCmd, ControllerStatus
 ])
 def test_the_bus_log_says_who_sent_each_frame_on_one_channel(tmp_path, bus_log, channel):
     out = tmp_path / "run"
-    result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=20,
-                                  out_dir=out, bus_log=bus_log))
+    # A step that judges the controller (record.longest_judged_hold_s), so the run can pass.
+    result = run_bench(RunOptions(scenario=str(QUICK_STEP), controller="kf", deadband_lbf=2.5,
+                                  duration_s=20, out_dir=out, bus_log=bus_log))
     assert result.verdict is Verdict.PASS, result.summary()
     frames = list(can.LogReader(str(out / bus_log)))
     assert {m.arbitration_id for m in frames} == BENCH_IDS | CONTROLLER_IDS

@@ -15,6 +15,7 @@ import pytest
 from hil.checks import Outcome, Verdict
 from hil.errors import ControllerError
 from hil.runner.run import RunOptions, run_bench
+from tests.judged import QUICK_STEP
 
 
 def channel() -> str:
@@ -170,8 +171,9 @@ def test_realtime_run_keeps_wall_clock_and_measures_itself():
 
 def test_hil_run_cli_exit_codes_and_clear_errors(tmp_path):
     hil = [sys.executable, "-m", "hil"]
-    ok = subprocess.run([*hil, "run", "--controller", "kf", "--deadband", "2.5", "--duration",
-                         "30", "--out", str(tmp_path / "ok"), "--no-dashboard"],
+    ok = subprocess.run([*hil, "run", "--scenario", str(QUICK_STEP), "--controller", "kf",
+                         "--deadband", "2.5", "--duration", "30", "--out", str(tmp_path / "ok"),
+                         "--no-dashboard"],
                         capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0, ok.stdout + ok.stderr
     assert "verdict: pass" in ok.stdout

@@ -31,6 +31,7 @@ from hil.runner.realtime import Clock
 from hil.runner.run import RunOptions, run_bench
 from hil.scenarios import load_scenario
 from hil.sensors.loadcell import LoadCell
+from tests.judged import QUICK_STEP
 
 CODEC = load_codec()
 TICK_S = 2e-6  # what one reading of the clock costs, so that time passes on a busy loop
@@ -82,9 +83,10 @@ class EagerWatchdog:
 
 
 def fast_run(clock: TickingClock, duration_s: float = 30.0, eager_at: int | None = None):
-    """A fast run of ``paper-step`` against the Kalman stub over the lock-step link, both on
-    ``clock``: the verdict, the checks by name, the loop's result."""
-    scenario = dataclasses.replace(load_scenario("paper-step"), duration_s=duration_s)
+    """A fast run of ``tests/quick-step.toml`` against the Kalman stub over the lock-step link,
+    both on ``clock``: the verdict, the checks by name, the loop's result."""
+    # A step that judges the controller (record.longest_judged_hold_s), so the run can pass.
+    scenario = dataclasses.replace(load_scenario(QUICK_STEP), duration_s=duration_s)
     profile = load_plant_profile(scenario.plant)
     bus = LockstepBus(clock=clock.now, sleep=clock.sleep)
     logic = ControllerLogic(make_estimator("kf", dt_s=0.1), deadband_lbf=1.25, codec=CODEC,
@@ -154,10 +156,9 @@ def test_a_watchdog_close_inside_a_fault_is_prompted():
 def test_hil_check_judges_the_recorded_gap_and_watchdog_closes_again(tmp_path, capsys, gap_s):
     """What report.json keeps of them is what `hil check` judges a run folder by."""
     out = tmp_path / "run"
-    # Lowered on purpose (kept in report.json, so `hil check` judges by it too): 5 s is too
-    # short to judge stability, and this is about the gap and the closes.
-    result = run_bench(RunOptions(duration_s=5.0, out_dir=out,
-                                  limits={"record.longest_hold_s": 5.0}))
+    # A step that judges the controller, so the run can pass; this is about the gap and the
+    # closes.
+    result = run_bench(RunOptions(scenario=str(QUICK_STEP), out_dir=out))
     assert result.verdict is Verdict.PASS
     report = json.loads((out / "report.json").read_text())
     assert report["record"]["watchdog_close_t_s"] == []

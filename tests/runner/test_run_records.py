@@ -28,6 +28,7 @@ from hil.recorded import load
 from hil.runner.recorder import Recorder
 from hil.runner.run import RunOptions, run_bench
 from hil.trace import TraceRow
+from tests.judged import QUICK_STEP
 
 HIL = [sys.executable, "-m", "hil"]
 LOADCELL_ID = 0x100
@@ -95,7 +96,8 @@ def alive(pid: int) -> bool:
 @pytest.mark.wallclock
 def test_a_killed_run_leaves_no_earlier_verdict_and_loses_under_a_second(tmp_path, capsys):
     out = tmp_path / "X"
-    assert run_bench(RunOptions(duration_s=30, out_dir=out)).verdict is Verdict.PASS
+    assert run_bench(RunOptions(scenario=str(QUICK_STEP), duration_s=30,
+                                out_dir=out)).verdict is Verdict.PASS
     from hil.report import have_matplotlib, report_after_run
 
     report_after_run(out)
@@ -142,7 +144,8 @@ def test_the_marker_says_incomplete_until_the_run_is_judged(tmp_path):
 
 def test_a_recording_shorter_than_its_scenario_is_incomplete_not_a_pass(tmp_path, capsys):
     out = tmp_path / "run"
-    assert run_bench(RunOptions(duration_s=30, out_dir=out)).verdict is Verdict.PASS
+    assert run_bench(RunOptions(scenario=str(QUICK_STEP), duration_s=30,
+                                out_dir=out)).verdict is Verdict.PASS
     report = json.loads((out / "report.json").read_text())
     report.pop("files", None)  # a report from before digests: only the length can tell
     (out / "report.json").write_text(json.dumps(report))
@@ -182,7 +185,7 @@ def test_default_folders_are_unique_within_one_second(tmp_path, monkeypatch):
 
 
 def test_two_runs_started_together_get_folders_of_their_own(tmp_path):
-    argv = [*HIL, "run", "--duration", "20", "--no-dashboard"]
+    argv = [*HIL, "run", "--scenario", str(QUICK_STEP), "--duration", "20", "--no-dashboard"]
     runs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL)
             for _ in range(2)]
     for process in runs:

@@ -20,6 +20,7 @@ from hil.checks import Measurement, Outcome, Verdict, at_most, verdict
 from hil.errors import ConfigError
 from hil.paths import fixtures_dir
 from hil.runner.run import RunOptions, run_bench
+from tests.judged import QUICK_STEP
 
 ALT = {"dbc": fixtures_dir() / "vbs-alt.dbc", "mapping": fixtures_dir() / "vbs-alt.toml"}
 DATA = Path(__file__).parents[1] / "protocol" / "data"
@@ -42,8 +43,8 @@ def test_paper_suite_passes_over_the_alt_dbc(controller, deadband, tmp_path):
 
 
 def test_a_reply_without_echo_is_judged_on_what_it_sends(tmp_path):
-    result = run_bench(RunOptions(scenario="paper-step", controller="ma", deadband_lbf=5.0,
-                                  duration_s=60, out_dir=tmp_path, **FD_MUX))
+    result = run_bench(RunOptions(scenario=str(QUICK_STEP), controller="ma", deadband_lbf=5.0,
+                                  duration_s=20, out_dir=tmp_path, **FD_MUX))
     assert result.verdict is Verdict.PASS, result.summary()
     unjudged = {m.name: m for m in result.measurements if m.name in result.loop.record.not_judged}
     assert set(unjudged) == {"timing.counter_mismatches", "timing.heartbeat_period_max_s"}
