@@ -14,6 +14,8 @@ import textwrap
 
 import pytest
 
+from tests.judged import QUICK_STEP
+
 pytestmark = pytest.mark.netns
 
 GROUP_A = "239.74.163.150"
@@ -164,12 +166,13 @@ def test_an_external_run_on_a_group_with_no_controller_does_not_pass(netns, tmp_
 
 def test_two_bench_and_stub_pairs_on_two_groups_at_once_do_not_cross_talk(netns, tmp_path):
     # Real time, so that the two loops certainly overlap (fast runs end within a second).
-    # 8 s is too short to judge stability: the limit is lowered on purpose, this is about the
-    # groups.
+    # 8 s with a step 0.5 s in: the limit is lowered on purpose (the step's 7.4 s judge the
+    # controller), this is about the groups.
     runs = {
         group: (tmp_path / group, _hil(
             netns, "run", "--realtime", "--controller", "kf", "--bus", f"udp_multicast:{group}",
-            "--duration", "8", "--limit", "record.longest_hold_s=8", "--out",
+            "--scenario", str(QUICK_STEP), "--duration", "8", "--limit",
+            "record.longest_judged_hold_s=6", "--out",
             str(tmp_path / group), "--no-dashboard"))
         for group in (GROUP_A, GROUP_B)
     }
@@ -252,11 +255,12 @@ def test_frames_leave_the_host_only_when_asked(two_hosts, kwargs, leaves):
 
 
 def test_watch_and_replay_keep_to_their_group(netns, tmp_path):
-    # A recorded run to replay: the bench's side of 5 s (too short to judge stability: the
-    # limit is lowered on purpose, the run is only a bus log to replay).
+    # A recorded run to replay: the bench's side of 5 s with a step 0.5 s in (the limit
+    # lowered on purpose, the run is only a bus log to replay).
     recorded = tmp_path / "recorded"
-    done = subprocess.run([sys.executable, "-m", "hil", "run", "--duration", "5",
-                           "--limit", "record.longest_hold_s=5", "--out",
+    done = subprocess.run([sys.executable, "-m", "hil", "run", "--scenario", str(QUICK_STEP),
+                           "--duration", "5", "--limit", "record.longest_judged_hold_s=4",
+                           "--out",
                            str(recorded), "--no-dashboard"], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr

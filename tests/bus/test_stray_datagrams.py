@@ -19,6 +19,8 @@ import textwrap
 import can
 import pytest
 
+from tests.judged import QUICK_STEP
+
 pytestmark = pytest.mark.netns
 
 GROUP = "239.74.163.160"
@@ -75,7 +77,9 @@ def _run_with_strays(netns, out, *args) -> tuple[dict, int, str]:
 
 
 def test_a_fast_run_counts_stray_datagrams_and_passes(netns, tmp_path):
-    report, sent, said = _run_with_strays(netns, tmp_path / "fast", "--duration", "60")
+    # A step that judges the controller (record.longest_judged_hold_s), so the run can pass.
+    report, sent, said = _run_with_strays(netns, tmp_path / "fast", "--scenario",
+                                          str(QUICK_STEP), "--duration", "60")
     bus = report["bus"]
     errors = bus["rejected"].get("bus_errors", 0)
     # Every stray the bench's socket received was one bus error, counted and survived.
@@ -89,13 +93,13 @@ def test_a_fast_run_counts_stray_datagrams_and_passes(netns, tmp_path):
 
 
 def test_a_real_time_run_counts_stray_datagrams_and_is_judged_as_normal(netns, tmp_path):
-    # 6 s is too short to judge stability: the limit is lowered on purpose, this is about the
-    # strays.
-    report, sent, said = _run_with_strays(netns, tmp_path / "rt", "--realtime",
-                                          "--duration", "6", "--limit",
-                                          "record.longest_hold_s=6")
+    # A step that judges the controller, 6 s after it with the limit lowered on purpose: this
+    # is about the strays.
+    report, sent, said = _run_with_strays(netns, tmp_path / "rt", "--realtime", "--scenario",
+                                          str(QUICK_STEP), "--duration", "6.5", "--limit",
+                                          "record.longest_judged_hold_s=5")
     errors = report["bus"]["rejected"].get("bus_errors", 0)
-    assert 100 <= errors <= sent, (errors, sent)  # a stray every 20 ms for 6 s
+    assert 100 <= errors <= sent, (errors, sent)  # a stray every 20 ms for 6.5 s
     assert report["controller_failures"] == [], said
     checks = {c["name"]: c for c in report["checks"]}
     assert checks["timing.missed_replies"]["value"] == 0, said

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.judged import QUICK_STEP
+
 DOC = Path(__file__).resolve().parents[2] / "docs" / "real-board.md"
 BIN = Path(sys.executable).parent
 
@@ -52,18 +54,22 @@ def board(tmp_path):
         stub.wait(10)
 
 
-#: The page's test runs 30 s and 60 s of real time. The real-time session below runs the same
-#: test with shorter runs (a 10 s paper-step run passes as a 60 s one does: the square wave's
-#: first step is at 52.5 s): what it proves (the bench config's clock and controller, the reset
-#: hook before each run, every run's files, a real-time pass over slcan) does not need the
-#: length, and the page's test as written, 30 s and 60 s, passes in lock-step in
+#: The page's test runs 30 s and 70 s of real time. The real-time session below runs the same
+#: test with shorter runs (the second, whose run must be judged, on tests/quick-step.toml, whose
+#: step comes 0.5 s in, where paper-step's first step is at 52.5 s): what it proves (the bench
+#: config's clock and controller, the reset hook before each run, every run's files, a
+#: real-time pass over slcan) does not need the length, and the page's test as written, 30 s
+#: and 70 s, passes in lock-step in
 #: test_the_first_session_passes_in_simulated_time.
-#: The page's runs, shortened for the wall clock's sake; too short to judge stability
-#: (record.longest_hold_s), so the limit is lowered with them, on purpose: the session's
-#: mechanics are what is tested, and the page's own runs are long enough.
+#: The page's runs, shortened for the wall clock's sake; the second too short to judge the
+#: controller (record.longest_judged_hold_s) with the default bound, so it is lowered with it,
+#: on purpose: the session's mechanics are what is tested, and the page's own runs are long
+#: enough.
 REAL_TIME_DURATIONS = {
-    "duration_s=30": 'duration_s=6, limits={"record.longest_hold_s": 6.0}',
-    "duration_s=60": 'duration_s=10, limits={"record.longest_hold_s": 10.0}',
+    "duration_s=30": "duration_s=6",
+    'hil_run("paper-step", deadband_lbf=5.0, duration_s=70)':
+        f'hil_run({str(QUICK_STEP)!r}, deadband_lbf=5.0, duration_s=10, '
+        'limits={"record.longest_judged_hold_s": 8.0})',
 }
 
 

@@ -11,6 +11,7 @@ from hil.cli import main
 from hil.report import have_matplotlib
 from hil.report.after_run import DRAWING_PREFIX, draw, report_digest
 from hil.runner.run import RunOptions, run_bench
+from tests.judged import QUICK_STEP
 
 pytestmark = pytest.mark.skipif(not have_matplotlib(), reason="reports need matplotlib")
 
@@ -44,9 +45,8 @@ def test_a_folder_whose_report_changed_meanwhile_gets_no_page(run_folder):
 
 def test_a_fast_hil_run_returns_before_its_page_which_comes_after(tmp_path, capsys):
     out = tmp_path / "run"
-    # Lowered on purpose: 10 s is too short to judge stability; this is about the page.
-    code = main(["run", "--duration", "10", "--limit", "record.longest_hold_s=10",
-                 "--no-dashboard", "--out", str(out)])
+    # A step that judges the controller (record.longest_judged_hold_s); this is about the page.
+    code = main(["run", "--scenario", str(QUICK_STEP), "--no-dashboard", "--out", str(out)])
     printed = capsys.readouterr().out.replace("\n", "")
     assert code == 0
     assert f"report: {out}/report.html (being drawn in the background" in printed
@@ -57,8 +57,8 @@ def test_a_fast_hil_run_returns_before_its_page_which_comes_after(tmp_path, caps
 
 
 def test_html_wait_draws_it_before_returning_and_off_not_at_all(tmp_path, capsys):
-    # Lowered on purpose: 5 s is too short to judge stability; this is about the page.
-    short = ["--duration", "5", "--limit", "record.longest_hold_s=5"]
+    # A step that judges the controller (record.longest_judged_hold_s); this is about the page.
+    short = ["--scenario", str(QUICK_STEP)]
     assert main(["run", *short, "--no-dashboard", "--html", "wait",
                  "--out", str(tmp_path / "wait")]) == 0
     assert (tmp_path / "wait" / "report.html").exists()

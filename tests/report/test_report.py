@@ -107,7 +107,7 @@ def test_sweep_summary_plot_and_page(tmp_path):
 def test_hil_sweep_html_option_and_report_of_its_json(tmp_path, capsys):
     html, js = tmp_path / "s.html", tmp_path / "s.json"
     code = main(["sweep", "--controller", "kf", "--deadband", "2.5", "--seeds", "1",
-                 "--duration", "30", "--workers", "1", "--json", str(js), "--html", str(html)])
+                 "--duration", "70", "--workers", "1", "--json", str(js), "--html", str(html)])
     assert code in (0, 1)
     _offline(html.read_text(encoding="utf-8"))
     assert main(["report", str(js), "--out", str(tmp_path / "again.html")]) == 0
