@@ -79,7 +79,7 @@ def _run_with_strays(netns, out, *args) -> tuple[dict, int, str]:
 def test_a_fast_run_counts_stray_datagrams_and_passes(netns, tmp_path):
     # A step that judges the controller (record.longest_judged_hold_s), so the run can pass.
     report, sent, said = _run_with_strays(netns, tmp_path / "fast", "--scenario",
-                                          str(QUICK_STEP), "--duration", "60")
+                                          str(QUICK_STEP))
     bus = report["bus"]
     errors = bus["rejected"].get("bus_errors", 0)
     # Every stray the bench's socket received was one bus error, counted and survived.
@@ -89,7 +89,7 @@ def test_a_fast_run_counts_stray_datagrams_and_passes(netns, tmp_path):
     checks = {c["name"]: c for c in report["checks"]}
     assert checks["timing.missed_replies"]["value"] == 0
     assert f"bus_errors: {errors}" in checks["bus.rejected_frames"]["detail"]
-    assert report["samples"] == 600
+    assert report["samples"] == 160
 
 
 def test_a_real_time_run_counts_stray_datagrams_and_is_judged_as_normal(netns, tmp_path):

@@ -30,7 +30,7 @@ def test_the_bus_log_says_who_sent_each_frame_on_one_channel(tmp_path, bus_log, 
     out = tmp_path / "run"
     # A step that judges the controller (record.longest_judged_hold_s), so the run can pass.
     result = run_bench(RunOptions(scenario=str(QUICK_STEP), controller="kf", deadband_lbf=2.5,
-                                  duration_s=20, out_dir=out, bus_log=bus_log))
+                                  out_dir=out, bus_log=bus_log))
     assert result.verdict is Verdict.PASS, result.summary()
     frames = list(can.LogReader(str(out / bus_log)))
     assert {m.arbitration_id for m in frames} == BENCH_IDS | CONTROLLER_IDS

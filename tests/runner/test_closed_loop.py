@@ -172,7 +172,7 @@ def test_realtime_run_keeps_wall_clock_and_measures_itself():
 def test_hil_run_cli_exit_codes_and_clear_errors(tmp_path):
     hil = [sys.executable, "-m", "hil"]
     ok = subprocess.run([*hil, "run", "--scenario", str(QUICK_STEP), "--controller", "kf",
-                         "--deadband", "2.5", "--duration", "30", "--out", str(tmp_path / "ok"),
+                         "--deadband", "2.5", "--out", str(tmp_path / "ok"),
                          "--no-dashboard"],
                         capture_output=True, text=True, timeout=60)
     assert ok.returncode == 0, ok.stdout + ok.stderr

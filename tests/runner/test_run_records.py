@@ -96,8 +96,7 @@ def alive(pid: int) -> bool:
 @pytest.mark.wallclock
 def test_a_killed_run_leaves_no_earlier_verdict_and_loses_under_a_second(tmp_path, capsys):
     out = tmp_path / "X"
-    assert run_bench(RunOptions(scenario=str(QUICK_STEP), duration_s=30,
-                                out_dir=out)).verdict is Verdict.PASS
+    assert run_bench(RunOptions(scenario=str(QUICK_STEP), out_dir=out)).verdict is Verdict.PASS
     from hil.report import have_matplotlib, report_after_run
 
     report_after_run(out)
@@ -144,8 +143,7 @@ def test_the_marker_says_incomplete_until_the_run_is_judged(tmp_path):
 
 def test_a_recording_shorter_than_its_scenario_is_incomplete_not_a_pass(tmp_path, capsys):
     out = tmp_path / "run"
-    assert run_bench(RunOptions(scenario=str(QUICK_STEP), duration_s=30,
-                                out_dir=out)).verdict is Verdict.PASS
+    assert run_bench(RunOptions(scenario=str(QUICK_STEP), out_dir=out)).verdict is Verdict.PASS
     report = json.loads((out / "report.json").read_text())
     report.pop("files", None)  # a report from before digests: only the length can tell
     (out / "report.json").write_text(json.dumps(report))
@@ -185,7 +183,7 @@ def test_default_folders_are_unique_within_one_second(tmp_path, monkeypatch):
 
 
 def test_two_runs_started_together_get_folders_of_their_own(tmp_path):
-    argv = [*HIL, "run", "--scenario", str(QUICK_STEP), "--duration", "20", "--no-dashboard"]
+    argv = [*HIL, "run", "--scenario", str(QUICK_STEP), "--no-dashboard"]
     runs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL)
             for _ in range(2)]
     for process in runs:

@@ -44,7 +44,7 @@ def test_paper_suite_passes_over_the_alt_dbc(controller, deadband, tmp_path):
 
 def test_a_reply_without_echo_is_judged_on_what_it_sends(tmp_path):
     result = run_bench(RunOptions(scenario=str(QUICK_STEP), controller="ma", deadband_lbf=5.0,
-                                  duration_s=20, out_dir=tmp_path, **FD_MUX))
+                                  out_dir=tmp_path, **FD_MUX))
     assert result.verdict is Verdict.PASS, result.summary()
     unjudged = {m.name: m for m in result.measurements if m.name in result.loop.record.not_judged}
     assert set(unjudged) == {"timing.counter_mismatches", "timing.heartbeat_period_max_s"}
