@@ -22,6 +22,8 @@ import time
 import can
 import pytest
 
+from tests.judged import QUICK_STEP
+
 pytestmark = pytest.mark.netns
 
 GROUP = "239.74.163.170"
@@ -160,8 +162,9 @@ def test_hil_check_judges_a_run_folder_with_the_drops_its_bench_counted(tmp_path
     from hil.runner.run import RunOptions, run_bench
 
     out = tmp_path / "run"
-    result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, duration_s=20.0, seed=1,
-                                  out_dir=out))
+    # A step that judges the controller (record.longest_judged_hold_s), so the run can pass.
+    result = run_bench(RunOptions(scenario=str(QUICK_STEP), controller="kf", deadband_lbf=2.5,
+                                  seed=1, out_dir=out))
     assert result.verdict.value == "pass"
     path = out / "report.json"
     report = json.loads(path.read_text())

@@ -15,7 +15,8 @@ def test_a_run_whose_mapping_is_gone_is_refused_not_judged_on_the_default_dbc(tm
                                                                               capsys):
     for name in ("vbs-alt.dbc", "vbs-alt.toml"):
         shutil.copy(fixtures_dir() / name, tmp_path / name)
-    run_bench(RunOptions(controller="ma", deadband_lbf=5.0, duration_s=60.0,
+    # 70 s: past paper-step's first step at 52.5 s by more than the settling limit (judged).
+    run_bench(RunOptions(controller="ma", deadband_lbf=5.0, duration_s=70.0,
                          out_dir=tmp_path / "run", dbc=tmp_path / "vbs-alt.dbc",
                          mapping=tmp_path / "vbs-alt.toml"))
     assert main(["check", str(tmp_path / "run")]) in (0, 1)  # judged while the files are there

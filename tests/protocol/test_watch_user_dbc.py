@@ -24,7 +24,7 @@ def test_hil_watch_decodes_a_bus_on_the_alt_dbc(capsys):
     try:
         threading.Event().wait(1.0)  # the watcher's bus is open before the run starts
         result = run_bench(RunOptions(controller="kf", bus=f"virtual:{channel}",
-                                      deadband_lbf=5.0, duration_s=60.0,
+                                      deadband_lbf=5.0, duration_s=70.0,  # judged: a step
                                       dbc=fixtures_dir() / "vbs-alt.dbc",
                                       mapping=fixtures_dir() / "vbs-alt.toml"))
     finally:

@@ -221,7 +221,7 @@ def test_hil_sweep_dask_address_runs_the_study_on_the_cluster(cluster, tmp_path,
 
     out = tmp_path / "sweep.json"
     code = main(["sweep", "--controller", "kf", "--deadband", "2.5", "--seeds", "3",
-                 "--duration", "20", "--root-seed", "3", "--dask", cluster.address,
+                 "--duration", "70", "--root-seed", "3", "--dask", cluster.address,
                  "--json", str(out)])
     assert code == 0, capsys.readouterr().err
     sweep = json.loads(out.read_text())

@@ -75,7 +75,7 @@ def test_a_table_is_never_overwritten_nor_resumed_by_another_study(tmp_path):
 def test_sweep_json_keeps_its_rows_and_adds_the_parameters(tmp_path, capsys):
     study = tmp_path / "study.toml"
     study.write_text('controllers = ["kf"]\ndeadbands_lbf = [2.5]\ncases = 3\nroot_seed = 1\n'
-                     "duration_s = 20\n[uncertainty]\nvent_rate_factor = { uniform = [0.8, 1.2] }"
+                     "duration_s = 70\n[uncertainty]\nvent_rate_factor = { uniform = [0.8, 1.2] }"
                      "\n")
     out = tmp_path / "sweep.json"
     assert main(["sweep", "--study", str(study), "--workers", "1", "--json", str(out)]) == 0
@@ -102,8 +102,8 @@ def test_a_failing_cases_command_repeats_it_on_its_own(tmp_path):
     argv = [*case["command"].split()[1:], "--out", str(tmp_path / "again"), "--no-dashboard"]
     code = main(argv)
     report = json.loads((tmp_path / "again" / "report.json").read_text())
-    assert report["verdict"] == case["verdict"] and code == (0 if case["verdict"] == "pass"
-                                                             else 1)
+    assert report["verdict"] == case["verdict"]
+    assert code == {"pass": 0, "fail": 1, "inconclusive": 2}[case["verdict"]]
     assert report["parameters"] == case["parameters"] and report["seed"] == case["seed"]
     checks = {c["name"]: c["value"] for c in report["checks"]}
     assert checks["stability.rms_error_lbf"] == case["stability.rms_error_lbf"]

@@ -23,9 +23,10 @@ def hil(*argv: str, cwd: Path, timeout: float = 120.0) -> subprocess.CompletedPr
                           stdin=subprocess.DEVNULL)
 
 
-# 60 s of the paper's scenario: the KF holds ±1.25 and ±2.5 and fails ±0.5 there (four cases
-# each, checked when this test was written), so the small search below has a known answer.
-SMALL = ("--controller", "kf", "--deadbands", "0.5,1.25,2.5", "--duration", "60",
+# 70 s of the paper's scenario (past its first step at 52.5 s by more than the settling limit,
+# so judged): the KF holds ±1.25 and ±2.5 and fails ±0.5 there, so the small search below has a
+# known answer.
+SMALL = ("--controller", "kf", "--deadbands", "0.5,1.25,2.5", "--duration", "70",
          "--pass-rate", "0.7", "--confidence", "0.7", "--cases", "12", "--budget", "40",
          "--batch", "4", "--workers", "2")
 
@@ -55,7 +56,7 @@ def test_a_small_tune_prints_the_answer_the_curve_and_writes_json(tmp_path):
     first = next(c for c in cases if c["deadband_lbf"] == 0.5 and c["index"] == 0)
     assert first["seed"] == case_seed(0, 0)
     assert first["command"] == ("hil run --scenario paper-step --controller kf --deadband 0.5 "
-                                f"--seed {case_seed(0, 0)} --duration 60")
+                                f"--seed {case_seed(0, 0)} --duration 70")
 
 
 def test_a_printed_command_repeats_its_case(tmp_path):

@@ -19,7 +19,7 @@ pytest.importorskip("matplotlib")
 def test_the_report_shows_the_curve_the_runs_and_every_failed_case(tmp_path):
     settings = Settings(pass_rate=0.7, confidence=0.7, max_cases_per_deadband=8, budget=30,
                         batch=4)
-    with LocalCases("kf", workers=2, duration_s=60) as runner:
+    with LocalCases("kf", workers=2, duration_s=70) as runner:
         result = search(runner, [0.5, 1.25, 2.5], settings)
         summary = {"controller": "kf", "scenario": "paper-step", "root_seed": 0,
                    **result.to_dict()}
@@ -33,7 +33,7 @@ def test_the_report_shows_the_curve_the_runs_and_every_failed_case(tmp_path):
     failed = [c for c in summary["cases"] if c["verdict"] != "pass"]
     assert failed
     for case in failed:
-        assert f"--seed {case['seed']} --duration 60</code>" in page
+        assert f"--seed {case['seed']} --duration 70</code>" in page
     assert "http://" not in page and "https://" not in page and "<script" not in page
 
 
