@@ -28,7 +28,7 @@ def test_needs_the_stub():
 
 def test_uses_the_bench(hil_run, request):
     assert request.node.get_closest_marker("hil") is not None
-    assert hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=20).passed
+    assert hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=70).passed
 """
 
 

@@ -17,7 +17,7 @@ def test_fast_runs_spread_over_workers_each_on_its_own_channel(pytester):
 
         @pytest.mark.parametrize("seed", range(4))
         def test_run(hil_run, seed):
-            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=30,
+            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=70,
                              seed=seed)
             assert result.passed, result.summary()
     """)

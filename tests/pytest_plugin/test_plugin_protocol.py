@@ -15,7 +15,7 @@ ALT = ["--hil-dbc", str(fixtures_dir() / "vbs-alt.dbc"),
 
 TEST = """
 def test_paper_step(hil_run):
-    result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60)
+    result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=70)
     assert result.report["protocol"]["mapping"].endswith("vbs-alt.toml")
     assert result.passed, result.summary()
 """

@@ -74,7 +74,7 @@ def test_an_inconclusive_run_names_the_check_that_made_it_so_in_the_junit_xml(py
     # a JUnit reader sees the verdict and the check that judged the bench, not a pass.
     pytester.makepyfile("""
         def test_bench_late(hil_run):
-            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60,
+            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=70,
                              limits={"timing.bench_schedule_error_p99_us": -1.0})
             assert result.passed, result.summary()
     """)
@@ -158,9 +158,9 @@ def test_a_conftest_adjusts_the_limits_through_the_hook(pytester):
     """)
     pytester.makepyfile("""
         def test_bench_limits(hil_run):
-            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60)
+            result = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=70)
             assert str(result.check("gas.waste_ratio").limit) == "<= 50"
-            mine = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=60,
+            mine = hil_run("paper-step", controller="kf", deadband_lbf=5.0, duration_s=70,
                            limits={"valves.max_opens_per_min": 10})
             assert mine.passed, mine.summary()  # the test's own limits win over the hook's
             assert result.passed, result.summary()
