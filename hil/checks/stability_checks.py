@@ -76,8 +76,17 @@ def measure_holds(
         ((s.settled_at if s.settled_at is not None else s.hold.stop) - s.hold.start) * period
         for s in stats
     ]
+    limit = lim.get(checks.settling.name)
+    # A hold that never settled and ended within the limit could not fail it: its settling time
+    # is unknown, not its length. Judged only if another hold failed anyway.
+    cut = [k for k, s in enumerate(stats)
+           if s.settled_at is None and limit is not None and limit(settle[k])]
+    # One of them that never even entered the band has no time in band after entry either:
+    # the run was cut before it could (a time in band of 0 would fail what was never judged).
+    unentered = {k for k in cut if stats[k].entered_at is None}
     in_band = [s.time_in_band for s in stats]
-    worst_band = int(np.argmin(in_band))
+    banded = [k for k in range(len(stats)) if k not in unentered]
+    worst_band = min(banded, key=lambda k: in_band[k]) if banded else None
     cycling = [s for s in stats if s.limit_cycle]
     rms = rms_error_lbf(record, force, stats)
 
@@ -90,11 +99,6 @@ def measure_holds(
                   + (f" (within ± {settle_tolerance_lbf:.2f} lbf beyond it, what the load cell "
                      "resolves in 15 s)" if settle_tolerance_lbf > 0 else ""))
         spec = checks.settling
-        limit = lim.get(spec.name)
-        # A hold that never settled and ended within the limit could not fail it: its settling
-        # time is unknown, not its length. Judged only if another hold failed anyway.
-        cut = [k for k, s in enumerate(stats) if s.settled_at is None
-               and limit is not None and limit(settle[k])]
         known = [k for k in range(len(stats)) if k not in cut]
         worst = max(known, key=lambda k: settle[k]) if known else None
         if worst is not None and (not cut or not spec.judge(settle[worst], lim).passed):
@@ -122,7 +126,13 @@ def measure_holds(
         checks.in_band.judge(
             in_band[worst_band], lim, at_s=float(t[stats[worst_band].hold.start]),
             detail=f"fraction of the {step_text(stats[worst_band])} with the {what} in band "
-            "after first entering it"),
+            "after first entering it")
+        if worst_band is not None else Measurement.unknown_answer(
+            checks.in_band.name, checks.in_band.unit, lim.get(checks.in_band.name),
+            at_s=float(t[stats[min(unentered)].hold.start]),
+            why=f"time in band unknown: the {step_text(stats[min(unentered)])} never entered "
+            "the band and ended within the settling limit; the run is inconclusive unless "
+            "another check failed"),
         checks.rms.judge(rms, lim, detail=f"{what} − setpoint while holding"),
         checks.limit_cycle.judge(
             len(cycling), lim,

@@ -245,3 +245,33 @@ def test_too_short_stops_a_pass_not_a_failure():
     # The other "cannot judge" cases stay as they were.
     assert verdict([short, _m("timing.bench_schedule_error_p99_us", False),
                     _m("valves.interlock_violations", False)]) is Verdict.INCONCLUSIVE
+
+
+def test_a_run_cut_before_its_last_hold_entered_the_band_is_unknown_not_failed():
+    # A judged 30 s hold that settles, then the run cut 3 s into a hold the force never
+    # reached: on main at 87f5a55 its time in band read 0, a failure of what was never judged.
+    force = _approach(3.0, 30.0, settles=True) + [25.0] * 30
+    setpoint = [30.0] * 300 + [20.0] * 30
+    by = {m.name: m for m in evaluate(record(force, setpoint=setpoint))}
+    assert by["stability.max_settling_time_s"].unknown
+    in_band = by["stability.min_time_in_band"]
+    assert in_band.judged and in_band.passed and in_band.at_s == pytest.approx(0.0)
+    assert verdict(list(by.values())) is Verdict.INCONCLUSIVE
+    # Nothing else to judge it on: unknown too, with why.
+    by = {m.name: m for m in evaluate(record([25.0] * 30, setpoint=20.0),
+                                      {JUDGED_HOLD_CHECK: 1.0})}
+    assert by["stability.min_time_in_band"].unknown
+    assert "never entered the band" in by["stability.min_time_in_band"].detail
+
+
+def test_hil_run_says_which_check_is_unknown(tmp_path, capsys):
+    from hil.cli import main
+
+    # paper-step cut 2.5 s after its first step (the bound lowered so that the step is judged):
+    # the force is still on its way to the new band.
+    code = main(["run", "--no-dashboard", "--html", "off", "--duration", "55", "--limit",
+                 f"{JUDGED_HOLD_CHECK}=2", "--out", str(tmp_path / "r")])
+    out = " ".join(capsys.readouterr().out.split())
+    assert code == 2, out
+    assert "unknown stability.max_settling_time_s: settling unknown" in out
+    assert "verdict: inconclusive" in out
