@@ -16,7 +16,7 @@ NOT_FOR_A_RUN = ("matplotlib", "hil.recorded", "hil.observer", "hil.replay", "hi
 _PROBE = """
 import sys
 from hil.cli import main
-code = main(["run", "--no-dashboard", "--duration", "60", "--html", "off", "--out", sys.argv[1]])
+code = main(["run", "--no-dashboard", "--duration", "70", "--html", "off", "--out", sys.argv[1]])
 print("exit:", code)
 print("loaded:", *sorted(m for m in sys.modules if m.startswith(tuple(sys.argv[2:]))))
 """

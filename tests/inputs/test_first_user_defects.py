@@ -123,7 +123,10 @@ def test_the_matplotlib_hint_keeps_its_extra(tmp_path, monkeypatch):
 
 
 def test_progress_lines_in_a_pipe_stay_one_line_each(tmp_path):
-    result = hil_process("run", "--no-dashboard", "--out", tmp_path / "r", cwd=tmp_path)
+    # Progress is printed every 0.2 s of wall clock: a run long enough to take some (the paper
+    # run's 315 s take a fifth of a second now, 900 s of long-mission half a second or more).
+    result = hil_process("run", "--no-dashboard", "--scenario", "long-mission", "--duration",
+                         "900", "--html", "off", "--out", tmp_path / "r", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     progress = [line for line in lines if line.startswith("t=")]

@@ -17,7 +17,7 @@ UNDETERMINED = ("inconclusive", "aborted", "incomplete", "error")
 @pytest.fixture(scope="module")
 def judged():
     """One real case's result: the other cases are this one with another verdict."""
-    result = execute_case(StudyCase("paper-step", "kf", 5.0, 1, duration_s=30))
+    result = execute_case(StudyCase("paper-step", "kf", 5.0, 1, duration_s=70))
     assert result.verdict == "pass" and result.values, result.error
     return result
 

@@ -72,7 +72,9 @@ def test_the_cli_refuses_an_edited_scenario_in_one_line_exit_3(tmp_path, capsys)
     table = tmp_path / "t.jsonl"
     args = ["sweep", "--scenario", str(scenario), "--controller", "kf", "--deadband", "2.5",
             "--seeds", "1", "--workers", "1", "--table", str(table)]
-    assert main(args) == 0
+    # Its 4 s holds are too short to judge settling (inconclusive, exit 2): what matters here is
+    # that the table was written, and what a resume of an edited study says.
+    assert main(args) in (0, 2) and table.stat().st_size > 0
     capsys.readouterr()
     scenario.write_text(SCENARIO.format(plant=tmp_path / "plant.toml", high=40.0))
     assert main([*args, "--resume"]) == 3
