@@ -34,7 +34,7 @@ def test_a_udp_multicast_run_logs_each_frame_once_with_its_sender(netns, tmp_pat
                                                                    channel):
     out = tmp_path / "run"
     done = _in_netns(netns, "run", "--controller", "kf", "--deadband", "2.5", "--bus",
-                     f"udp_multicast:{GROUP}", "--duration", "60", "--out", str(out),
+                     f"udp_multicast:{GROUP}", "--duration", "70", "--out", str(out),
                      "--bus-log", bus_log, "--no-dashboard")
     assert done.returncode == 0, done.stdout + done.stderr
     report = json.loads((out / "report.json").read_text())
@@ -45,8 +45,8 @@ def test_a_udp_multicast_run_logs_each_frame_once_with_its_sender(netns, tmp_pat
     controller_sent = bus["frames_received"] - bus["own_frames_seen"]
     assert len(frames) == bus["frames_sent"] + controller_sent
     ids = Counter(m.arbitration_id for m in frames)
-    assert ids[0x100] == report["samples"] == 600
-    assert ids[0x101] == 600 and ids[0x700] == 60
+    assert ids[0x100] == report["samples"] == 700
+    assert ids[0x101] == 700 and ids[0x700] == 70
     assert sum(ids[i] for i in BENCH_IDS) == bus["frames_sent"]
     # Direction from who sent it, one channel for the one bus.
     assert {m.is_rx for m in frames if m.arbitration_id in BENCH_IDS} == {False}

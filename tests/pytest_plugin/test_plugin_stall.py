@@ -33,7 +33,7 @@ ClosedLoop._send_message = _stalling_send
 
 
 def test_stalled_once(hil_run):
-    result = hil_run("paper-step", controller="kf", deadband_lbf=2.5, duration_s=20.0)
+    result = hil_run("paper-step", controller="kf", deadband_lbf=2.5, duration_s=70.0)
     assert result.passed, result.summary()
     assert result.report["stalled_runs"] == 1
     print("FOLDER", result.report["stalled_runs"], len(_calls) > 400)

@@ -23,7 +23,7 @@ from hil.runner.run import RunOptions, run_bench
 @pytest.mark.wallclock
 def test_slcan_pty_fast_run_passes():
     result = run_bench(RunOptions(controller="kf", deadband_lbf=2.5, bus="slcan-pty",
-                                  duration_s=40))
+                                  duration_s=70))
     assert result.report["bus"]["spec"].startswith("slcan:/dev/pts/")
     assert "as a process" in result.report["controller"]["description"]
     assert result.verdict is Verdict.PASS, result.summary()
@@ -103,7 +103,7 @@ def test_udp_multicast_across_processes_inside_a_private_netns(netns, tmp_path):
     out = tmp_path / "udp"
     result = subprocess.run(
         ["ip", "netns", "exec", netns, sys.executable, "-m", "hil", "run", "--controller",
-         "kf", "--deadband", "2.5", "--bus", "udp_multicast:239.74.163.2", "--duration", "30",
+         "kf", "--deadband", "2.5", "--bus", "udp_multicast:239.74.163.2", "--duration", "70",
          "--out", str(out), "--no-dashboard"],
         capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr

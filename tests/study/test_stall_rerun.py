@@ -19,7 +19,7 @@ from hil.study.engine import StudyCase, execute_case
 #: The stall is real and the re-run must have none: never beside another test's load.
 pytestmark = pytest.mark.wallclock
 
-CASE = StudyCase("paper-step", "kf", 2.5, 0, {}, 20.0, 0)
+CASE = StudyCase("paper-step", "kf", 2.5, 0, {}, 70.0, 0)
 
 
 def _stall_sends(monkeypatch, stalls: int) -> list[int]:
