@@ -11,8 +11,6 @@ as a rejected frame (kind ``counter``) in report.json's ``bus.rejected``.
 
 from __future__ import annotations
 
-import threading
-
 import can
 import pytest
 
@@ -23,6 +21,7 @@ from hil.protocol import FrameError, LoadCell, Setpoint, SetpointMode, ValveCmd,
 from hil.runner.controller import virtual_channel
 from hil.runner.run import RunOptions, run_bench
 from tests.protocol.mappings import FD_MUX, own_counter_mapping
+from tests.runner.misbehaving import MisbehavingNode
 
 
 def _alive(codec, msg: can.Message) -> int:
@@ -117,26 +116,14 @@ def test_the_stub_rejects_an_own_e2e_loadcell_counter_out_of_sequence(tmp_path):
     assert len(logic.on_message(codec.endpoint().encode(LoadCell(30.0, None)), 1.1)) == 1
 
 
-class _StuckAliveNode:
+class _StuckAliveNode(MisbehavingNode):
     """Answers every LoadCell, but every 5th answer is the previous one's frame again (an E2E
     counter that did not advance): a receiver must not take it as new."""
 
     def __init__(self, channel: str):
-        self.codec = load_codec(FD_MUX["dbc"], FD_MUX["mapping"])
+        super().__init__(channel, load_codec(FD_MUX["dbc"], FD_MUX["mapping"]))
         self.sender = self.codec.endpoint()
-        self.bus = can.Bus(interface="virtual", channel=channel)
         self.repeated = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._main, daemon=True)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.bus.shutdown()
 
     def _main(self) -> None:
         key = self.codec.frame_key(LoadCell)

@@ -25,8 +25,8 @@ class MisbehavingNode:
     #: does not).
     heartbeats = True
 
-    def __init__(self, channel: str):
-        self.codec = load_codec()
+    def __init__(self, channel: str, codec=None):
+        self.codec = codec or load_codec()
         self.bus = can.Bus(interface="virtual", channel=channel)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._main, daemon=True)
