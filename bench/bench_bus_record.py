@@ -23,11 +23,13 @@ import json
 import subprocess
 import sys
 import tempfile
-import uuid
 from collections import Counter
 from pathlib import Path
 
 import can
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from netns import private_namespace  # found on the path above
 
 GROUP = "239.74.163.171"
 STRAYS = """
@@ -38,10 +40,6 @@ while True:
     s.sendto(b"x", ("{group}", 43113))
     time.sleep({period})
 """
-
-
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=30)
 
 
 def _run(ns: str, out: Path, *args: str) -> dict:
@@ -63,45 +61,37 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=315.0)
     parser.add_argument("--stray-period", type=float, default=0.02)
     args = parser.parse_args()
-    ns = f"hil-bench-{uuid.uuid4().hex[:6]}"
-    _ip("netns", "add", ns)
-    try:
-        _ip("-n", ns, "link", "set", "lo", "up")
-        _ip("-n", ns, "link", "set", "lo", "multicast", "on")
-        _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", "lo")
-        with tempfile.TemporaryDirectory() as tmp:
-            root = Path(tmp)
-            out = root / "clean"
-            report = _run(ns, out, "--duration", str(args.duration))
-            frames = list(can.LogReader(str(out / "bus.blf")))
-            bus = report["bus"]
-            by = Counter((m.is_rx, m.arbitration_id) for m in frames)
-            print(f"clean fast run: bus.blf {len(frames)} records; bench sent "
-                  f"{bus['frames_sent']}, controller sent "
-                  f"{bus['frames_received'] - bus['own_frames_seen']} (own frames looped back: "
-                  f"{bus['own_frames_seen']}); records as received on the bench's IDs: "
-                  f"{by[(True, 0x100)] + by[(True, 0x080)]}; channels "
-                  f"{sorted({str(m.channel) for m in frames})}; verdict {report['verdict']}")
-            print(f"  timing.missed_replies: hil check R {_missed(out, root / 'a.json'):g}, "
-                  f"hil check R/bus.blf {_missed(out / 'bus.blf', root / 'b.json'):g}")
-            for name, extra in (("fast", ["--duration", str(args.duration)]),
-                                ("real-time", ["--realtime", "--duration", "20"])):
-                strays = subprocess.Popen(
-                    ["ip", "netns", "exec", ns, sys.executable, "-c",
-                     STRAYS.format(group=GROUP, period=args.stray_period)])
-                try:
-                    report = _run(ns, root / name, *extra)
-                finally:
-                    strays.kill()
-                    strays.wait()
-                checks = {c["name"]: c for c in report["checks"]}
-                print(f"{name} run with a stray every {args.stray_period:g} s: bus errors "
-                      f"{report['bus']['rejected'].get('bus_errors', 0)}, controller failures "
-                      f"{[f['how'] for f in report['controller_failures']]}, missed replies "
-                      f"{checks['timing.missed_replies']['value']:g}, verdict "
-                      f"{report['verdict']}")
-    finally:
-        subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=30)
+    with private_namespace("hil-bench") as ns, tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        out = root / "clean"
+        report = _run(ns, out, "--duration", str(args.duration))
+        frames = list(can.LogReader(str(out / "bus.blf")))
+        bus = report["bus"]
+        by = Counter((m.is_rx, m.arbitration_id) for m in frames)
+        print(f"clean fast run: bus.blf {len(frames)} records; bench sent "
+              f"{bus['frames_sent']}, controller sent "
+              f"{bus['frames_received'] - bus['own_frames_seen']} (own frames looped back: "
+              f"{bus['own_frames_seen']}); records as received on the bench's IDs: "
+              f"{by[(True, 0x100)] + by[(True, 0x080)]}; channels "
+              f"{sorted({str(m.channel) for m in frames})}; verdict {report['verdict']}")
+        print(f"  timing.missed_replies: hil check R {_missed(out, root / 'a.json'):g}, "
+              f"hil check R/bus.blf {_missed(out / 'bus.blf', root / 'b.json'):g}")
+        for name, extra in (("fast", ["--duration", str(args.duration)]),
+                            ("real-time", ["--realtime", "--duration", "20"])):
+            strays = subprocess.Popen(
+                ["ip", "netns", "exec", ns, sys.executable, "-c",
+                 STRAYS.format(group=GROUP, period=args.stray_period)])
+            try:
+                report = _run(ns, root / name, *extra)
+            finally:
+                strays.kill()
+                strays.wait()
+            checks = {c["name"]: c for c in report["checks"]}
+            print(f"{name} run with a stray every {args.stray_period:g} s: bus errors "
+                  f"{report['bus']['rejected'].get('bus_errors', 0)}, controller failures "
+                  f"{[f['how'] for f in report['controller_failures']]}, missed replies "
+                  f"{checks['timing.missed_replies']['value']:g}, verdict "
+                  f"{report['verdict']}")
 
 
 if __name__ == "__main__":
