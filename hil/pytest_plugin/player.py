@@ -226,6 +226,11 @@ class HilLink:
             key = {"echo": counter, "any": row}.get(self._contract)  # event: none awaited
             if key is not None:
                 with self._lock:
+                    if self._contract == "any":
+                        # As in hil.runner.pairing: a command answers the newest LoadCell; one
+                        # a newer frame has followed unanswered is missed, and a second command
+                        # in the same period answers nothing (unmatched).
+                        self._waiting.clear()
                     self._waiting[key] = (row, time.perf_counter())
         self.bus.send(out)
         return key
@@ -250,7 +255,7 @@ class HilLink:
             if self._contract == "echo":
                 waiting = self._waiting.pop(frame.echo_counter, None)
             elif self._contract == "any" and self._waiting:
-                waiting = self._waiting.pop(next(reversed(self._waiting)))
+                _key, waiting = self._waiting.popitem()
             else:
                 waiting = None
         if waiting is None:
