@@ -119,17 +119,19 @@ def unprompted_closes(record: RunRecord, lim: Mapping[str, Limit]) -> Measuremen
     if closes is None:
         return Measurement.unjudged(_UNPROMPTED.name, _UNPROMPTED.unit, lim[_UNPROMPTED.name],
                                     "not known: the record does not keep watchdog closes")
-    if math.isnan(record.loadcell_gap_max_s) and closes.size:
-        # A bystander's record or a bus log: a close may be a stall of the sender's host,
-        # which only the bench's own send times could tell from the controller's doing.
-        return Measurement.unjudged(
-            _UNPROMPTED.name, _UNPROMPTED.unit, lim[_UNPROMPTED.name],
-            f"not judged: {closes.size} watchdog close(s), and no send times of the bench's own "
-            "to tell a stall of its host from the controller's doing (a bystander's record or "
-            "a bus log)")
     spans = _prompted(record)
     alone = [float(t) for t in np.asarray(closes, dtype=float)
              if not any(a <= t <= b for a, b in spans)]
+    if math.isnan(record.loadcell_gap_max_s) and alone:
+        # A bystander's record or a bus log: a close that no silence on the bus, no fault
+        # explains may be a stall of the sender's host (a fast run's log keeps simulated time),
+        # which only the bench's own send times could tell from the controller's doing. Not the
+        # controller's failure, and no pass either: unknown.
+        return Measurement.unknown_answer(
+            _UNPROMPTED.name, _UNPROMPTED.unit, lim[_UNPROMPTED.name],
+            f"unknown: {len(alone)} watchdog close(s) that no silence on the bus or fault "
+            "explains, and no send times of the bench's own to tell a stall of its host from "
+            "the controller's doing (a bystander's record or a bus log)", at_s=alone[0])
     return _UNPROMPTED.judge(
         len(alone), lim, at_s=alone[0] if alone else None,
         detail=(f"{closes.size} watchdog close(s) in the run; "
