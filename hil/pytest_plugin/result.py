@@ -73,10 +73,11 @@ def measurement_json(m: Measurement) -> str:
 
 
 def in_full(m: Measurement) -> bool:
-    """Whether a check is written as a property of its own, in full: one that failed, or one
-    with a limit that could not be judged (no value). Those say why a run failed or was
+    """Whether a check is written as a property of its own, in full: one that failed, one
+    with a limit that could not be judged (no value), or one whose answer the record could not
+    give (:attr:`Measurement.unknown`, limit or not). Those say why a run failed or was
     inconclusive; the passing ones and information go into one compact line each."""
-    return m.outcome is Outcome.FAIL or (m.limit is not None and not m.judged) or (
+    return m.outcome is Outcome.FAIL or m.unknown or (m.limit is not None and not m.judged) or (
         m.limit is not None and not math.isfinite(m.value))
 
 

@@ -182,3 +182,18 @@ def test_the_dashboard_shows_progress(pytester, monkeypatch):
     # The first progress line may follow pytest's file name on the same line: a fast run can
     # print it before pytest's newline.
     result.stdout.fnmatch_lines(["*t= *s  setpoint *  true *  estimate * lbf*"])
+
+
+def test_a_check_the_record_could_not_answer_gets_a_property_of_its_own():
+    # An unknown answer stops a pass; with no limit of its own it went into the compact info
+    # line, its reason lost, and counted as neither failed nor not judged.
+    from hil.checks import Measurement
+    from hil.pytest_plugin.result import RunEntry
+
+    unknown = Measurement.unknown_answer("stability.min_time_in_band", "ratio", None,
+                                         "unknown: the hold ended before the band")
+    entry = RunEntry(1, "paper-step", "test", None, "inconclusive", {unknown.name: unknown})
+    props = dict(entry.properties())
+    assert json.loads(props["hil:stability.min_time_in_band"])["detail"].startswith("unknown")
+    assert json.loads(props["hil:run"])["not_judged"] == 1
+    assert "hil:info" not in props
