@@ -165,7 +165,9 @@ class DropCounter:
     def __init__(self, bus: can.BusABC):
         self.bus = bus
         self.start = receive_drops(bus)
-        self._last: int | None = 0 if self.start is not None else None
+        # None until a read after the start succeeds: a socket closed or broken before any
+        # read says nothing of the run, not "0 dropped".
+        self._last: int | None = None
 
     def unjudged(self) -> dict[str, str]:
         """``{bus.receive_dropped_frames: why}`` for a bus that can lose frames uncounted (for
@@ -176,8 +178,8 @@ class DropCounter:
         return {} if why is None else {RECEIVE_DROPPED_CHECK: why}
 
     def read(self) -> int | None:
-        """Frames dropped since this counter was made; None where the bus cannot tell. After
-        the bus is closed, the last count read."""
+        """Frames dropped since this counter was made; None where the bus cannot tell, or where
+        no read since the start succeeded. After the bus is closed, the last count read."""
         if self.start is None:
             return None
         now = receive_drops(self.bus)

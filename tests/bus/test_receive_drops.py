@@ -174,3 +174,23 @@ def test_hil_check_judges_a_run_folder_with_the_drops_its_bench_counted(tmp_path
                            capture_output=True, text=True, timeout=120)
     assert again.returncode == 2, again.stdout + again.stderr
     assert "bus.receive_dropped_frames" in again.stdout and "12 frames" in again.stdout
+
+
+def test_a_socket_closed_before_any_read_is_no_count_not_zero_drops():
+    import socket
+
+    from hil.bus.drops import DropCounter
+
+    class SocketcanBus:  # python-can's name: the counter finds the socket at .socket
+        def __init__(self):
+            self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    bus = SocketcanBus()
+    counter = DropCounter(bus)
+    assert counter.start == 0
+    bus.socket.close()
+    assert counter.read() is None
+    bus.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    assert counter.read() == 0  # a read that worked
+    bus.socket.close()
+    assert counter.read() == 0  # the last count read
