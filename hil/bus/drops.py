@@ -32,6 +32,8 @@ import sys
 
 import can
 
+from hil.checks import RECEIVE_DROPPED_CHECK
+
 #: ``SO_MEMINFO`` (``<asm-generic/socket.h>``); the socket module does not export it.
 SO_MEMINFO = getattr(socket, "SO_MEMINFO", 55)
 #: ``SK_MEMINFO_DROPS`` (``<linux/sock_diag.h>``): the index of ``sk_drops`` in SO_MEMINFO.
@@ -116,8 +118,6 @@ def receive_buffer_bytes(bus: can.BusABC) -> int | None:
 
 #: Buses whose receive queue is a Python queue in this process, unbounded: nothing is dropped.
 _IN_PROCESS = frozenset({"VirtualBus", "LockstepBus"})
-#: The check a bus that cannot count its receive drops leaves unjudged (hil.checks).
-RECEIVE_DROPPED_CHECK = "bus.receive_dropped_frames"
 
 
 def _innermost(bus: can.BusABC) -> can.BusABC:

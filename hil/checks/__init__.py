@@ -46,7 +46,6 @@ __all__ = [
     "BENCH_SELF_CHECKS",
     "DEFAULT_LIMITS",
     "JUDGED_HOLD_CHECK",
-    "LONGEST_HOLD_CHECK",
     "RECEIVE_DROPPED_CHECK",
     "RUN_DEADBAND",
     "SPECS",
@@ -91,9 +90,6 @@ BENCH_SELF_CHECKS = frozenset({BENCH_SELF_CHECK, "timing.missed_while_bench_late
 #: the verdict is inconclusive whatever else failed (a missed reply may be one of them).
 RECEIVE_DROPPED_CHECK = "bus.receive_dropped_frames"
 #: Checks that judge the record, not the controller: passing, they pass no run by themselves.
-#: The former name of :data:`JUDGED_HOLD_CHECK` in code (the check is renamed: it measures the
-#: judged part of a hold, not its length).
-LONGEST_HOLD_CHECK = JUDGED_HOLD_CHECK
 _NOT_CONTROLLER = frozenset({RECEIVE_DROPPED_CHECK, JUDGED_HOLD_CHECK})
 #: The controller's failures that already leave the bench's late windows out: they stand even
 #: when some windows were the bench's.

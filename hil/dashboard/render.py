@@ -19,7 +19,7 @@ import numpy as np
 from hil.checks import (
     BENCH_SELF_CHECK,
     DEFAULT_LIMITS,
-    LONGEST_HOLD_CHECK,
+    JUDGED_HOLD_CHECK,
     Limit,
     Measurement,
     Outcome,
@@ -267,7 +267,7 @@ def checks_box(checks: Sequence[Measurement], width: int, *, has_true_force: boo
               if not (m.name.startswith("estimate.") and has_true_force)]
     # The record's length judges no controller: said in the title while too short, not a cell
     # (the box fits a 120x40 terminal).
-    hold = next((m for m in checks if m.name == LONGEST_HOLD_CHECK), None)
+    hold = next((m for m in checks if m.name == JUDGED_HOLD_CHECK), None)
     checks = [m for m in checks if m is not hold]
     short = hold is not None and hold.outcome is Outcome.FAIL
     # The checks with a value in two columns; those without one (not judged: not on the bus,

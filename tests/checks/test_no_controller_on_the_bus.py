@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.checks import LONGEST_HOLD_CHECK, Verdict, evaluate
+from hil.checks import JUDGED_HOLD_CHECK, Verdict, evaluate
 from hil.checks.controller import NO_CONTROLLER
 from hil.paths import fixtures_dir
 from hil.protocol import load_codec
@@ -39,7 +39,7 @@ def nobody(tmp_path_factory):
         mapping=mapping, out_dir=tmp / "run",
         # Lowered on purpose: 1.5 s is too short to judge stability, which would make the run
         # inconclusive whatever else; this test is about the controller that is not there.
-        limits={LONGEST_HOLD_CHECK: 1.0}))
+        limits={JUDGED_HOLD_CHECK: 1.0}))
     return result, tmp / "run", mapping
 
 

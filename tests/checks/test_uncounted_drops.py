@@ -14,7 +14,7 @@ from rich.console import Console
 
 from hil.bus.drops import DropCounter, can_lose_silently
 from hil.bus.lockstep import LockstepBus
-from hil.checks import LONGEST_HOLD_CHECK, RECEIVE_DROPPED_CHECK
+from hil.checks import JUDGED_HOLD_CHECK, RECEIVE_DROPPED_CHECK
 from hil.checks.measurement import Outcome
 from hil.cli.run import print_result
 from hil.protocol import load_codec
@@ -28,7 +28,7 @@ def slcan_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("slcan")
     # Lowered on purpose: 1 s cannot judge stability; this test is about the bus.
     result = run_bench(RunOptions(controller="kf", bus="slcan-pty", duration_s=1.0,
-                                  out_dir=out, limits={LONGEST_HOLD_CHECK: 1.0}))
+                                  out_dir=out, limits={JUDGED_HOLD_CHECK: 1.0}))
     return result, out
 
 
@@ -62,7 +62,7 @@ def test_hil_check_of_the_folder_says_so_too(slcan_run):
 
 
 def test_an_in_process_bus_loses_nothing_and_says_nothing():
-    result = run_bench(RunOptions(duration_s=1.0, limits={LONGEST_HOLD_CHECK: 1.0}))
+    result = run_bench(RunOptions(duration_s=1.0, limits={JUDGED_HOLD_CHECK: 1.0}))
     assert RECEIVE_DROPPED_CHECK not in result.loop.record.not_judged
     assert RECEIVE_DROPPED_CHECK not in {m.name for m in result.measurements}
 
