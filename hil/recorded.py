@@ -436,6 +436,13 @@ def load_run(folder: str | Path, codec: Codec | None = None) -> RecordedRun:
     report_path = folder / REPORT_NAME
     log = find_bus_log(folder)
     if not trace.exists():
+        if report_path.exists():
+            # A run writes its trace from the start (a killed run's is short, never absent):
+            # judged as a bare bus log it would take today's limits and protocol and lose the
+            # report's own verdict, an incomplete run's included.
+            raise ConfigError(f"{TRACE_NAME} is missing beside {REPORT_NAME}: not the run "
+                              "folder it was (judge its bus log on its own by naming the file)",
+                              source=str(folder))
         if log is not None:
             return load_bus_log(log, codec)
         raise ConfigError(f"no {TRACE_NAME} and no bus log here: not a run folder",
