@@ -290,10 +290,15 @@ def _note_stalled_runs(report_path: Path, stalls: int) -> None:
 
     from hil.runner.recorder import write_json_atomically
 
-    with contextlib.suppress(OSError, ValueError):
+    try:
         document = json.loads(report_path.read_text())
         document["stalled_runs"] = stalls
         write_json_atomically(report_path, document)
+    except (OSError, ValueError) as error:
+        # The verdict in the file is the judged run's and stands; only the note is missing,
+        # and a reader must not take the run for one the host never stalled.
+        raise ConfigError(f"could not add stalled_runs = {stalls} to it: {error}",
+                          source=str(report_path)) from None
 
 
 def _run(
