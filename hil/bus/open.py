@@ -210,9 +210,8 @@ def opened_label(bus: can.BusABC) -> str:
     """``interface[:channel][@bitrate]`` of ``bus`` as it was opened (:func:`opened_as`): the
     bit rate it got, whether from the spec, the bench config or python-can's configuration."""
     opened = opened_as(bus)
-    channel, bitrate = opened.get("channel"), opened.get("bitrate")
-    return (str(opened.get("interface")) + (f":{channel}" if channel is not None else "")
-            + (f"@{bitrate}" if bitrate is not None else ""))
+    return str(BusSpec(str(opened.get("interface")), opened.get("channel"),
+                       opened.get("bitrate")))
 
 
 def hears_own_frames(bus: can.BusABC) -> bool:

@@ -48,6 +48,8 @@ def _quick_init(cls: type) -> type:
     ``__set__`` bound once does the same store for 40 % less of the constructor's time
     (``bench/bench_codec.py``), and every sample builds two frames. Immutability, equality,
     hashing, ``repr``, ``fields`` and ``replace`` are dataclass' own, untouched."""
+    if "__post_init__" in cls.__dict__:
+        return cls  # dataclass' own __init__ calls it; this one would skip its checks
     names = [f.name for f in fields(cls)]
     namespace: dict[str, object] = {}
     params = []

@@ -358,7 +358,8 @@ class ClosedLoop:
                 sent_wall = self._send_message(frame, t)
                 fill, vent = run.valves
                 # The row as it reads if no reply comes; the reply fills in its own fields.
-                # Positional (in TraceRow's order): by keyword it costs 0.6 µs more a sample.
+                # Positional, in TraceRow's order: a named tuple's keyword call costs more than
+                # twice as much (docs/performance.md, second pass).
                 row = TraceRow(
                     t,  # t_s
                     sp,  # setpoint_lbf
