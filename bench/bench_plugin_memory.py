@@ -48,6 +48,14 @@ import os
 _OUT = {out!r}
 
 
+def pytest_runtest_logreport(report):
+    # What pytest keeps of each test for JUnit: its user properties, on every report.
+    if report.when == "call":
+        size = sum(len(str(k)) + len(str(v)) for k, v in report.user_properties)
+        with open(_OUT + ".props", "a") as handle:
+            handle.write(f"{{len(report.user_properties)}} {{size}}\\n")
+
+
 def pytest_runtest_logfinish(nodeid, location):
     with open("/proc/self/statm") as handle:
         pages = int(handle.read().split()[1])
@@ -74,6 +82,9 @@ def session(runs: int, duration_s: float, warmup: int, source: Path | None = Non
              "--basetemp", str(folder / "base"), str(folder / "test_many_runs.py")],
             cwd=folder, capture_output=True, text=True, env=env)
         rss = [float(line) for line in rss_file.read_text().split()] if rss_file.exists() else []
+        props_file = Path(str(rss_file) + ".props")
+        props = ([tuple(map(int, line.split())) for line in props_file.read_text().splitlines()]
+                 if props_file.exists() else [(0, 0)])
     if done.returncode != 0 or len(rss) != runs:
         raise SystemExit(f"the session failed (exit {done.returncode}, {len(rss)} of {runs} "
                          f"tests):\n{done.stdout[-3000:]}\n{done.stderr[-2000:]}")
@@ -86,14 +97,17 @@ def session(runs: int, duration_s: float, warmup: int, source: Path | None = Non
             # Growth that levels off (the allocator's arenas filling) is not growth per run: the
             # second half of the session says which it is.
             "growth_first_half_mb": rss[(warmup + runs) // 2 - 1] - after_warmup,
-            "growth_second_half_mb": rss[-1] - rss[(warmup + runs) // 2 - 1]}
+            "growth_second_half_mb": rss[-1] - rss[(warmup + runs) // 2 - 1],
+            "junit_properties_per_test": max(n for n, _ in props),
+            "junit_property_bytes_per_test": max(b for _, b in props)}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
-    parser.add_argument("--duration", type=float, default=60.0,
-                        help="simulated seconds of each run (default 60)")
+    parser.add_argument("--duration", type=float, default=70.0,
+                        help="simulated seconds of each run (default 70: past paper-step's "
+                        "first step, so that a run can pass)")
     parser.add_argument("--warmup", type=int, default=10)
     parser.add_argument("--baseline", type=Path, default=None, metavar="DIR",
                         help="also run each round on this source tree (before vs after)")
@@ -122,7 +136,9 @@ def main() -> int:
               f"growth {figures['growth_mb']:+.2f} MB (first half "
               f"{figures['growth_first_half_mb']:+.2f}, second half "
               f"{figures['growth_second_half_mb']:+.2f}) "
-              f"(target <= 5 MB: {'met' if figures['growth_mb'] <= 5 else 'NOT met'})")
+              f"(target <= 5 MB: {'met' if figures['growth_mb'] <= 5 else 'NOT met'}); "
+              f"JUnit properties a test: {figures['junit_properties_per_test']}, "
+              f"{figures['junit_property_bytes_per_test'] / 1000:.1f} kB of text")
     return 0
 
 
