@@ -48,18 +48,15 @@ def receive_socket(bus: can.BusABC) -> socket.socket | None:
     bus: ``UdpMulticastBus`` keeps it at ``_multicast._socket``, ``SocketcanBus`` at ``socket``
     (python-can 4.x).
     """
-    seen = set()
-    while bus is not None and id(bus) not in seen:
-        seen.add(id(bus))
-        name = type(bus).__name__
-        if name == "UdpMulticastBus":
-            sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
-            return sock if isinstance(sock, socket.socket) else None
-        if name == "SocketcanBus":
-            sock = getattr(bus, "socket", None)
-            return sock if isinstance(sock, socket.socket) else None
-        bus = getattr(bus, "inner", None) or getattr(bus, "bus", None)
-    return None
+    bus = _innermost(bus)
+    name = type(bus).__name__
+    if name == "UdpMulticastBus":
+        sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    elif name == "SocketcanBus":
+        sock = getattr(bus, "socket", None)
+    else:
+        return None
+    return sock if isinstance(sock, socket.socket) else None
 
 
 def _meminfo(sock: socket.socket) -> tuple[int, ...] | None:

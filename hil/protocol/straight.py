@@ -12,8 +12,11 @@ out of range, a type it does not expect, a CRC that fails, a length the DBC does
 E2E counter the shared codec cannot send) it returns None *before any side effect*, and the
 codec's general path (:meth:`Codec._encode_general` / :meth:`Codec._decode_general`, the
 reference implementation) does the frame again and raises exactly the error it always raised.
-One exception keeps AUTOSAR's order: an E2E counter out of sequence raises here, after the
-frame passed every other check, as the general path would.
+One exception: an E2E counter out of sequence raises here, after the frame passed every other
+check. The general path checks the sequence before the ranges and value tables; the two agree
+only because a frame that fails a range here returns None first, and the general path then
+does the whole frame, its sequence check included (tests/protocol/test_straight.py holds them
+to the same errors and counter state).
 
 Which messages get straight-line code (:func:`eligible`): not multiplexed, every mapped signal
 an integer (Intel or Motorola, signed or not, any scale), the frame exactly the DBC's length.
@@ -309,7 +312,7 @@ def _decoder(spec: Any, counter_error: Callable, out_of_sequence: Callable) -> C
                      else f"{v} = {r}")
         values[f.name] = v
     if spec.own_counter_index is not None:
-        # After every other check, as the general path: a rejected frame keeps its place.
+        # After every other check (see the module's docstring): a rejected frame keeps its place.
         seq = src.name("Q", out_of_sequence)
         err = src.name("X", counter_error)
         spec_name = src.name("P", spec)
