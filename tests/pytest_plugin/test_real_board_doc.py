@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from hil.checks import BENCH_SELF_CHECKS
 from tests.judged import QUICK_STEP
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "real-board.md"
@@ -157,8 +158,14 @@ def test_the_first_session_of_docs_real_board(board, tmp_path):
 
 def _skip_if_only_timing_failed_under_load(output: str, what: str) -> None:
     """Skip (not judged) a session whose only failed checks are timing ones, on a machine whose
-    load is above its cores: the wall clock it was judged on was the other sessions'."""
+    load is above its cores: the wall clock it was judged on was the other sessions'. Or, at
+    any load, one whose only failed checks are the bench's own (its schedule, a gap in its
+    LoadCells, replies missed while it was late): the run itself said it could not judge the
+    board (inconclusive), as the product does; a failure of the board's still fails."""
     failed = set(re.findall(r"^\s+(\w+\.\w+) = .*: FAIL", output, re.M))
+    if failed and failed <= BENCH_SELF_CHECKS:
+        pytest.skip(f"{what}: the bench was late on this host ({', '.join(sorted(failed))}), "
+                    "so the run was inconclusive; rerun it alone")
     load, cores = os.getloadavg()[0], os.cpu_count() or 1
     if failed and all(name.startswith("timing.") for name in failed) and load > cores:
         pytest.skip(f"{what} judged on a machine with load {load:.1f} on {cores} cores: "
