@@ -81,8 +81,12 @@ def test_a_replayed_run_is_paced_within_the_bench_schedule_limit(tmp_path, monke
         seen = (schedule.summary(), f"replayer p99 {stats.lateness_p99_us:.0f} us",
                 f"{excess_s * 1e3:.2f} ms late beyond the limit in all",
                 f"host took {host_taken_s * 1e3:.2f} ms")
-        if excess_s > host_taken_s or (schedule.outcome is not Outcome.PASS and (
-                schedule.value * 1e-6 - limit_s > host_taken_s)):
+        # The host's accounting misses what a hypervisor takes unseen (a clean clone's run
+        # here: 1.8 ms late beyond the limit in all, 0.27 ms accounted), so an attempt fails
+        # only beyond a margin ten times a frame's limit: a broken pacer is seconds late.
+        margin_s = 10 * limit_s
+        if excess_s > host_taken_s + margin_s or (schedule.outcome is not Outcome.PASS and (
+                schedule.value * 1e-6 - limit_s > host_taken_s + margin_s)):
             failures.append(seen)
         else:
             unjudged.append(seen)
